@@ -1,0 +1,1 @@
+"""The one package that touches mpi4py: strips, halo exchange, migration, reductions."""

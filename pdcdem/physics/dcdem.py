@@ -1,0 +1,155 @@
+"""Distributed-contact DEM pair force (paper section "Distributed contact DEM model", SPEC 3).
+
+For grain A and a neighbour B: each surface point i of A on the arc facing B looks for the
+points j of B within the candidate radius (ds_A), takes its chord normal n_A^i, overlap
+dx^ij and weight alpha^ij = (|n_A^i . n_B^j| dx^ij)^q, and computes a spring-dashpot
+point-pair force F^ij. The point force F_A^i is the alpha-weighted mean over j, and the
+pair force on A is the alpha-weighted mean of the point forces over i (paper eq. 5).
+A computes its force from its own points only, so F_AB and F_BA need not be opposite.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, note_overlap
+from .history import recall, store
+from .law import damping_n, normal_force, reduced_mass, tangential_force
+from .surface import arc_range, chord_normal, half_arc
+
+MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
+CANDIDATE_DS, CANDIDATE_DS_PLUS_OVERLAP = 0, 1
+
+
+@njit(inline="always")
+def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
+    own = (rix - rjx) * nix + (riy - rjy) * niy
+    if measure == MEASURE_PAPER:
+        return own
+    partner = (rjx - rix) * njx + (rjy - riy) * njy
+    if measure == MEASURE_PARTNER:
+        return partner
+    return 0.5 * (own + partner)
+
+
+@njit(cache=True)
+def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
+                      nbr_start, nbr_index, law, q, measure, candidate, dt_hist,
+                      h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                      force, torque, contact_points, point_force, point_alpha, stats):
+    """Add the DCDEM pair forces on each owned grain; write its new per-point history.
+
+    contact_points[a] counts A's points in contact. point_force/point_alpha (n_own, Np, ...)
+    receive F_A^i and alpha_A^i when they are not empty (impact diagnostics only).
+    """
+    n_p = points.shape[1]
+    record = point_force.shape[0] > 0
+    # per-point scratch for the partners j of the current point i
+    buf_dx = np.empty(n_p)
+    buf_al = np.empty(n_p)
+    buf_vn = np.empty(n_p)
+    buf_vt = np.empty(n_p)
+    for a in range(n_own):
+        xa, ya = pos[a, 0], pos[a, 1]
+        ds_a = 2.0 * math.pi * radius[a] / n_p
+        for s in range(nbr_start[a], nbr_start[a + 1]):
+            b = nbr_index[s]
+            xb, yb = pos[b, 0], pos[b, 1]
+            d = math.sqrt((xb - xa) ** 2 + (yb - ya) ** 2)
+            overlap = radius[a] + radius[b] - d
+            reach = ds_a
+            if candidate == CANDIDATE_DS_PLUS_OVERLAP and overlap > 0.0:
+                reach += overlap
+            if d >= radius[a] + radius[b] + reach:
+                continue
+            # only the arc of A within R_B + reach of B's centre can find partners
+            psi = half_arc(radius[a], d, radius[b] + reach)
+            if psi < 0.0:
+                continue
+            k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
+            c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+            sum_al = 0.0
+            sum_fx = 0.0
+            sum_fy = 0.0
+            sum_mo = 0.0
+            n_contact = 0
+            for k in range(k_lo, k_hi + 1):
+                i = k % n_p
+                rix, riy = points[a, i, 0], points[a, i, 1]
+                # partners: points of B within `reach` of r_A^i, again on an arc only
+                rho = math.sqrt((rix - xb) ** 2 + (riy - yb) ** 2)
+                psj = half_arc(radius[b], rho, reach)
+                if psj < 0.0:
+                    continue
+                j_lo, j_hi = arc_range(math.atan2(riy - yb, rix - xb), psj, angle[b], n_p)
+                nix, niy = chord_normal(points, a, i, xa, ya)
+                tix, tiy = -niy, nix
+                vix = vel[a, 0] - spin[a] * (riy - ya)
+                viy = vel[a, 1] + spin[a] * (rix - xa)
+                m = 0
+                al_sum = 0.0
+                vt_sum = 0.0
+                for kj in range(j_lo, j_hi + 1):
+                    j = kj % n_p
+                    rjx, rjy = points[b, j, 0], points[b, j, 1]
+                    if (rix - rjx) ** 2 + (riy - rjy) ** 2 >= reach * reach:
+                        continue
+                    njx, njy = chord_normal(points, b, j, xb, yb)
+                    dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
+                    if dx <= 0.0:
+                        continue
+                    # dx/ds_A instead of dx: the scale cancels in every weighted mean and
+                    # keeps alpha clear of underflow at large exponents
+                    al = (abs(nix * njx + niy * njy) * dx / ds_a) ** q
+                    if al <= 0.0:
+                        continue
+                    rvx = vix - (vel[b, 0] - spin[b] * (rjy - yb))
+                    rvy = viy - (vel[b, 1] + spin[b] * (rjx - xb))
+                    buf_dx[m] = dx
+                    buf_al[m] = al
+                    buf_vn[m] = rvx * nix + rvy * niy
+                    buf_vt[m] = rvx * tix + rvy * tiy
+                    al_sum += al
+                    vt_sum += al * buf_vt[m]
+                    m += 1
+                if m == 0:
+                    continue
+                # one tangential spring per (A, i, B), driven by the weighted slip of point i
+                vt_i = vt_sum / al_sum
+                xi = recall(h_n, h_partner, h_point, h_xi, a, gid[b], i) + vt_i * dt_hist
+                fn_i = 0.0
+                ft_i = 0.0
+                for p in range(m):
+                    fn = normal_force(law, c_n, buf_dx[p], buf_vn[p])
+                    ft, _ = tangential_force(law, c_n, fn, xi, buf_vt[p])  # its own Coulomb cap
+                    fn_i += buf_al[p] * fn
+                    ft_i += buf_al[p] * ft
+                fn_i /= al_sum
+                ft_i /= al_sum
+                _, xi = tangential_force(law, c_n, fn_i, xi, vt_i)  # slip resets the spring
+                if not store(n_n, n_partner, n_point, n_xi, a, gid[b], i, xi):
+                    stats[ST_OVERFLOW] += 1
+                fx_i = -fn_i * nix + ft_i * tix
+                fy_i = -fn_i * niy + ft_i * tiy
+                sum_al += al_sum
+                sum_fx += al_sum * fx_i
+                sum_fy += al_sum * fy_i
+                sum_mo += al_sum * radius[a] * ft_i  # paper eq. (7): Mo = R_A F_t
+                n_contact += 1
+                if record:
+                    point_force[a, i, 0] += fx_i
+                    point_force[a, i, 1] += fy_i
+                    point_alpha[a, i] += al_sum
+            if n_contact == 0:
+                continue
+            force[a, 0] += sum_fx / sum_al
+            force[a, 1] += sum_fy / sum_al
+            torque[a] += sum_mo / sum_al
+            contact_points[a] += n_contact
+            stats[ST_CONTACTS] += 1
+            stats[ST_POINTS] += n_contact
+            stats[ST_MAX_POINTS] = max(stats[ST_MAX_POINTS], n_contact)
+            if overlap > 0.0:
+                note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
+                if overlap > reach:
+                    stats[ST_LOST_CENTRE] += 1

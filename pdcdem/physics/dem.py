@@ -1,0 +1,71 @@
+"""Standard DEM: one spring-dashpot contact per overlapping grain pair (paper eqs. 1-2).
+
+Each owned grain computes the force on itself from every neighbour. The pair quantities are
+formed so that the force on B, computed on B's side, is the exact negative of the force on
+A (Newton's third law to the last bit) and torques use lever arms to the contact point, so
+linear and angular momentum are conserved to round-off.
+"""
+import math
+
+from numba import njit
+
+from .history import recall, store
+from .law import damping_n, normal_force, reduced_mass, tangential_force
+
+STATS_SIZE = 8
+# stats slots shared by all contact kernels (the driver reduces them over ranks)
+ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_CONTACTS, ST_POINTS, ST_LOST_CENTRE, ST_OVERFLOW, \
+    ST_MAX_POINTS, ST_SPRING_ENERGY = range(STATS_SIZE)
+
+
+@njit(inline="always")
+def note_overlap(stats, overlap, r_min, g):
+    frac = overlap / r_min
+    if frac > stats[ST_MAX_OVERLAP]:
+        stats[ST_MAX_OVERLAP] = frac
+        stats[ST_MAX_OVERLAP_GID] = g
+
+
+@njit(cache=True)
+def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_index, law, dt_hist,
+                    h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                    force, torque, stats):
+    """Add the DEM contact force and torque on each owned grain; write its new history."""
+    for a in range(n_own):
+        for s in range(nbr_start[a], nbr_start[a + 1]):
+            b = nbr_index[s]
+            ex = pos[b, 0] - pos[a, 0]
+            ey = pos[b, 1] - pos[a, 1]
+            d = math.sqrt(ex * ex + ey * ey)
+            overlap = radius[a] + radius[b] - d
+            if overlap <= 0.0:
+                continue
+            if d > 0.0:
+                nx, ny = ex / d, ey / d  # outward normal of A, towards B
+            else:
+                nx, ny = 1.0, 0.0
+            tx, ty = -ny, nx
+            lever_a = radius[a] - 0.5 * overlap
+            lever_b = radius[b] - 0.5 * overlap
+            # spin part summed in global-id order so A and B get the same bits
+            if gid[a] < gid[b]:
+                spin_part = spin[a] * lever_a + spin[b] * lever_b
+            else:
+                spin_part = spin[b] * lever_b + spin[a] * lever_a
+            rvx = vel[a, 0] - vel[b, 0]
+            rvy = vel[a, 1] - vel[b, 1]
+            vn = rvx * nx + rvy * ny
+            vt = (rvx * tx + rvy * ty) + spin_part
+            c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+            xi = recall(h_n, h_partner, h_point, h_xi, a, gid[b], -1) + vt * dt_hist
+            fn = normal_force(law, c_n, overlap, vn)
+            ft, xi = tangential_force(law, c_n, fn, xi, vt)
+            if not store(n_n, n_partner, n_point, n_xi, a, gid[b], -1, xi):
+                stats[ST_OVERFLOW] += 1
+            force[a, 0] += -fn * nx + ft * tx
+            force[a, 1] += -fn * ny + ft * ty
+            torque[a] += lever_a * ft
+            stats[ST_CONTACTS] += 1
+            # each pair is seen from both sides: half its spring energy on each
+            stats[ST_SPRING_ENERGY] += 0.25 * law[0] * overlap * overlap + 0.25 * law[1] * xi * xi
+            note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])

@@ -1,0 +1,39 @@
+"""Tangential-spring history: per grain, a short list of (partner, point, xi) slots.
+
+DEM keeps one slot per grain pair (point = -1); DCDEM one per (grain A, point i, partner B).
+A partner is the other grain's global id, or WALL_BOTTOM/WALL_TOP. Each grain owns its
+slots, so they migrate with it. Kernels read the old lists and write new ones: a contact
+not seen this step is dropped, which is how histories are removed at separation.
+"""
+import numpy as np
+from numba import njit
+
+WALL_BOTTOM = -1
+WALL_TOP = -2
+
+
+def empty(n, slots):
+    """(count, partner, point, xi) arrays for n grains."""
+    return (np.zeros(n, np.int32), np.full((n, slots), -9, np.int64),
+            np.zeros((n, slots), np.int32), np.zeros((n, slots)))
+
+
+@njit(inline="always")
+def recall(h_n, h_partner, h_point, h_xi, a, partner, point):
+    for s in range(h_n[a]):
+        if h_partner[a, s] == partner and h_point[a, s] == point:
+            return h_xi[a, s]
+    return 0.0
+
+
+@njit(inline="always")
+def store(n_n, n_partner, n_point, n_xi, a, partner, point, xi):
+    """Append a slot; returns False when the grain's slots are full."""
+    s = n_n[a]
+    if s >= n_partner.shape[1]:
+        return False
+    n_partner[a, s] = partner
+    n_point[a, s] = point
+    n_xi[a, s] = xi
+    n_n[a] = s + 1
+    return True

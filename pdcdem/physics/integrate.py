@@ -1,0 +1,22 @@
+"""Time integration of rigid grains: kick (velocities from forces) and drift (positions).
+
+Velocity Verlet = kick(dt/2), drift(dt), forces, kick(dt/2).
+Semi-implicit Euler (the paper's update) = forces, kick(dt), drift(dt).
+"""
+from numba import njit
+
+
+@njit(cache=True)
+def kick(n, vel, spin, force, torque, mass, inertia, h):
+    for a in range(n):
+        vel[a, 0] += h * force[a, 0] / mass[a]
+        vel[a, 1] += h * force[a, 1] / mass[a]
+        spin[a] += h * torque[a] / inertia[a]
+
+
+@njit(cache=True)
+def drift(n, pos, angle, vel, spin, h):
+    for a in range(n):
+        pos[a, 0] += h * vel[a, 0]
+        pos[a, 1] += h * vel[a, 1]
+        angle[a] += h * spin[a]

@@ -1,0 +1,83 @@
+"""O(N) neighbour search: a cell list (counting sort) and per-grain neighbour lists.
+
+Each owned grain gets the full list of grains (owned or halo) within reach, sorted by global
+id: forces are then summed in an order that does not depend on how grains are spread over
+ranks, which makes 1-rank and 2-rank runs bit-identical.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def cell_grid(pos, n, cell_min):
+    """Grid origin, cell size and shape covering pos[:n]; cells no smaller than cell_min."""
+    lo_x, lo_y = pos[0, 0], pos[0, 1]
+    hi_x, hi_y = lo_x, lo_y
+    for a in range(1, n):
+        lo_x = min(lo_x, pos[a, 0]); hi_x = max(hi_x, pos[a, 0])
+        lo_y = min(lo_y, pos[a, 1]); hi_y = max(hi_y, pos[a, 1])
+    # no more cells than ~4 per grain, so a sparse scene (two grains far apart) stays cheap
+    cap = max(1, int(math.sqrt(4.0 * n)) + 1)
+    nx = max(1, min(cap, int((hi_x - lo_x) / cell_min)))
+    ny = max(1, min(cap, int((hi_y - lo_y) / cell_min)))
+    size_x = max(cell_min, (hi_x - lo_x) / nx * (1 + 1e-12))
+    size_y = max(cell_min, (hi_y - lo_y) / ny * (1 + 1e-12))
+    return lo_x, lo_y, size_x, size_y, nx, ny
+
+
+@njit(cache=True)
+def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
+    """Neighbours of each owned grain a: all b != a in pos[:n_all] with |x_a-x_b| < R_a+R_b+margin.
+
+    Returns CSR arrays (start[n_own+1], index) with each grain's neighbours sorted by gid.
+    """
+    lo_x, lo_y, sx, sy, nx, ny = cell_grid(pos, n_all, cell_min)
+    cell = np.empty(n_all, np.int64)
+    count = np.zeros(nx * ny + 1, np.int64)
+    for a in range(n_all):
+        cx = min(nx - 1, max(0, int((pos[a, 0] - lo_x) / sx)))
+        cy = min(ny - 1, max(0, int((pos[a, 1] - lo_y) / sy)))
+        cell[a] = cx + nx * cy
+        count[cell[a] + 1] += 1
+    cell_start = np.cumsum(count)
+    fill = cell_start[:-1].copy()
+    order = np.empty(n_all, np.int64)
+    for a in range(n_all):
+        order[fill[cell[a]]] = a
+        fill[cell[a]] += 1
+
+    start = np.zeros(n_own + 1, np.int64)
+    index = np.empty(0, np.int64)
+    for sweep in range(2):  # first count, then fill
+        if sweep == 1:
+            for a in range(n_own):
+                start[a + 1] += start[a]
+            index = np.empty(start[n_own], np.int64)
+        for a in range(n_own):
+            k = start[a]
+            cx = cell[a] % nx
+            cy = cell[a] // nx
+            for jy in range(max(0, cy - 1), min(ny, cy + 2)):
+                for jx in range(max(0, cx - 1), min(nx, cx + 2)):
+                    c = jx + nx * jy
+                    for s in range(cell_start[c], cell_start[c + 1]):
+                        b = order[s]
+                        if b == a:
+                            continue
+                        dx = pos[b, 0] - pos[a, 0]
+                        dy = pos[b, 1] - pos[a, 1]
+                        reach = radius[a] + radius[b] + margin
+                        if dx * dx + dy * dy < reach * reach:
+                            if sweep == 0:
+                                start[a + 1] += 1
+                            else:
+                                # insertion sort by global id keeps the list ordered
+                                j = k
+                                while j > start[a] and gid[index[j - 1]] > gid[b]:
+                                    index[j] = index[j - 1]
+                                    j -= 1
+                                index[j] = b
+                                k += 1
+    return start, index

@@ -1,0 +1,72 @@
+"""Surface points of the distributed contacts and their chord normals.
+
+Points are equi-spaced, counter-clockwise, at angle + 2 pi k / Np, and move rigidly with
+their grain in this version; they are still real per-point data (the paper's next step is
+deformable grains), so halos carry points and the force kernel reads them, not the angle.
+"""
+import math
+
+from numba import njit
+
+
+@njit(cache=True)
+def place_surface_points(pos, angle, radius, n, points):
+    """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np) for a < n."""
+    n_p = points.shape[1]
+    for a in range(n):
+        for k in range(n_p):
+            th = angle[a] + 2.0 * math.pi * k / n_p
+            points[a, k, 0] = pos[a, 0] + radius[a] * math.cos(th)
+            points[a, k, 1] = pos[a, 1] + radius[a] * math.sin(th)
+
+
+@njit(inline="always")
+def chord_normal(points, a, i, cx, cy):
+    """Outward unit normal at point i: perpendicular to the chord r[i+1] - r[i-1].
+
+    The paper's eq. (3) divides by x[i+1] - x[i-1] and fails at vertical tangents; the
+    perpendicular of the same chord does not. Coincident neighbours fall back to the
+    radial direction, and a point at the centre to +x, so no NaN can appear.
+    """
+    n_p = points.shape[1]
+    ip = i + 1 if i + 1 < n_p else 0
+    im = i - 1 if i > 0 else n_p - 1
+    tx = points[a, ip, 0] - points[a, im, 0]
+    ty = points[a, ip, 1] - points[a, im, 1]
+    length = math.sqrt(tx * tx + ty * ty)
+    if length > 0.0:
+        return ty / length, -tx / length
+    rx = points[a, i, 0] - cx
+    ry = points[a, i, 1] - cy
+    length = math.sqrt(rx * rx + ry * ry)
+    if length > 0.0:
+        return rx / length, ry / length
+    return 1.0, 0.0
+
+
+@njit(inline="always")
+def arc_range(phi, psi, angle, n_p):
+    """Index range [k_lo, k_hi] (to be taken mod Np) of the points of a grain at angle
+    `angle` that lie within +-psi of the world direction phi."""
+    d_theta = 2.0 * math.pi / n_p
+    k_c = (phi - angle) / d_theta
+    k_lo = int(math.floor(k_c - psi / d_theta))
+    k_hi = int(math.ceil(k_c + psi / d_theta))
+    if k_hi - k_lo + 1 >= n_p:
+        k_lo = 0
+        k_hi = n_p - 1
+    return k_lo, k_hi
+
+
+@njit(inline="always")
+def half_arc(r_self, dist, r_reach):
+    """Half-angle of the arc of a circle (radius r_self) within r_reach of a point at
+    distance dist from its centre (law of cosines); -1 when none, pi when all."""
+    if dist <= 0.0:
+        return math.pi if r_self < r_reach else -1.0
+    c = (r_self * r_self + dist * dist - r_reach * r_reach) / (2.0 * r_self * dist)
+    if c >= 1.0:
+        return -1.0
+    if c <= -1.0:
+        return math.pi
+    return math.acos(c)

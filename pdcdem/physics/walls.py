@@ -1,0 +1,113 @@
+"""Flat rigid walls y = y_w moving along x, for DEM and DCDEM (SPEC section 3, "Walls").
+
+`walls` is a (n_walls, 3) array of (y_w, inward normal +1/-1, x velocity); wall k is the
+history partner -1-k (history.WALL_BOTTOM, WALL_TOP). A wall counts as infinite mass.
+"""
+import math
+
+from numba import njit
+
+from .dem import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, note_overlap
+from .history import recall, store
+from .law import damping_n, normal_force, tangential_force
+from .surface import arc_range, chord_normal
+
+
+@njit(cache=True)
+def dem_wall_forces(n_own, pos, vel, spin, radius, mass, gid, walls, law, dt_hist,
+                    h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                    force, torque, wall_force, stats):
+    """Add wall contact forces on owned grains; wall_force[k] receives the reaction on wall k."""
+    for a in range(n_own):
+        for w in range(walls.shape[0]):
+            y_w, side, u_w = walls[w, 0], walls[w, 1], walls[w, 2]
+            lever = (pos[a, 1] - y_w) * side  # centre-to-wall distance
+            overlap = radius[a] - lever
+            if overlap <= 0.0:
+                continue
+            ny = -side  # outward normal of the grain, towards the wall
+            tx = -ny    # t = (-n_y, n_x) with n = (0, ny)
+            # velocity of the grain's material at the contact point, relative to the wall
+            rvx = vel[a, 0] - spin[a] * lever * ny - u_w
+            rvy = vel[a, 1]
+            vn = rvy * ny
+            vt = rvx * tx
+            c_n = damping_n(law, mass[a])
+            partner = -1 - w
+            xi = recall(h_n, h_partner, h_point, h_xi, a, partner, -1) + vt * dt_hist
+            fn = normal_force(law, c_n, overlap, vn)
+            ft, xi = tangential_force(law, c_n, fn, xi, vt)
+            if not store(n_n, n_partner, n_point, n_xi, a, partner, -1, xi):
+                stats[ST_OVERFLOW] += 1
+            fx, fy = ft * tx, -fn * ny
+            force[a, 0] += fx
+            force[a, 1] += fy
+            torque[a] += lever * ft
+            wall_force[w, 0] -= fx
+            wall_force[w, 1] -= fy
+            stats[ST_CONTACTS] += 1
+            note_overlap(stats, overlap, radius[a], gid[a])
+
+
+@njit(cache=True)
+def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, walls, law, q, dt_hist,
+                      h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                      force, torque, contact_points, wall_force, stats):
+    """Each surface point beyond a wall line is a contacting point with dx = its penetration,
+    the wall's normal and alpha = dx^q, aggregated like a grain pair."""
+    n_p = points.shape[1]
+    for a in range(n_own):
+        xa, ya = pos[a, 0], pos[a, 1]
+        ds_a = 2.0 * math.pi * radius[a] / n_p
+        for w in range(walls.shape[0]):
+            y_w, side, u_w = walls[w, 0], walls[w, 1], walls[w, 2]
+            lever = (ya - y_w) * side
+            if lever >= radius[a]:
+                continue
+            psi = math.acos(max(-1.0, lever / radius[a])) if lever > -radius[a] else math.pi
+            k_lo, k_hi = arc_range(-0.5 * math.pi * side, psi, angle[a], n_p)
+            ny = -side
+            tx = -ny
+            c_n = damping_n(law, mass[a])
+            partner = -1 - w
+            sum_al = 0.0
+            sum_fx = 0.0
+            sum_fy = 0.0
+            sum_mo = 0.0
+            n_contact = 0
+            for k in range(k_lo, k_hi + 1):
+                i = k % n_p
+                rix, riy = points[a, i, 0], points[a, i, 1]
+                dx = (y_w - riy) * side
+                if dx <= 0.0:
+                    continue
+                al = (dx / ds_a) ** q  # scaled as in dcdem_pair_forces
+                if al <= 0.0:
+                    continue
+                rvx = vel[a, 0] - spin[a] * (riy - ya) - u_w
+                rvy = vel[a, 1] + spin[a] * (rix - xa)
+                vn = rvy * ny
+                vt = rvx * tx
+                xi = recall(h_n, h_partner, h_point, h_xi, a, partner, i) + vt * dt_hist
+                fn = normal_force(law, c_n, dx, vn)
+                ft, xi = tangential_force(law, c_n, fn, xi, vt)
+                if not store(n_n, n_partner, n_point, n_xi, a, partner, i, xi):
+                    stats[ST_OVERFLOW] += 1
+                sum_al += al
+                sum_fx += al * ft * tx
+                sum_fy += al * (-fn * ny)
+                sum_mo += al * radius[a] * ft
+                n_contact += 1
+            if n_contact == 0:
+                continue
+            fx, fy = sum_fx / sum_al, sum_fy / sum_al
+            force[a, 0] += fx
+            force[a, 1] += fy
+            torque[a] += sum_mo / sum_al
+            wall_force[w, 0] -= fx
+            wall_force[w, 1] -= fy
+            contact_points[a] += n_contact
+            stats[ST_CONTACTS] += 1
+            stats[ST_POINTS] += n_contact
+            if radius[a] - lever > 0.0:
+                note_overlap(stats, radius[a] - lever, radius[a], gid[a])

@@ -1,0 +1,325 @@
+"""A simulation assembled from what its scene declares.
+
+The scene's method picks the DEM or DCDEM kernel, its boundary adds walls or Lees-Edwards,
+its outputs add recorders; nothing else is built or compiled. The step is the same on every
+rank count: forces on each owned grain are summed over neighbours in global-id order, so
+1 and 2 ranks give the same bits.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import initial
+from .parallel.strips import Box, Strips
+from .physics import history
+from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
+                          ST_OVERFLOW, ST_POINTS, STATS_SIZE)
+from .physics.law import damping_beta, make_law
+from .scene import Scene, SceneError
+from .state import Assembled, Grains, Halo
+
+DT_SAFETY = 0.5  # refuse dt above this fraction of the explicit limit 2/omega_0
+
+
+class SimulationError(RuntimeError):
+    """A run stopped by a guard; raised identically on every rank."""
+
+
+def contact_time(k_n, e_n, m_eff):
+    """Analytic duration of a linear spring-dashpot contact (SPEC section 2)."""
+    beta = damping_beta(e_n)
+    omega = math.sqrt(k_n / m_eff) * math.sqrt(1.0 - 0.25 * beta * beta)
+    return math.pi / omega
+
+
+class Simulation:
+    def __init__(self, scene: Scene, comm=None):
+        from mpi4py import MPI
+        self.scene = scene
+        self.comm = comm or MPI.COMM_WORLD
+        self.dcdem = scene.is_dcdem
+        self.n_points = scene["dcdem.points"] if self.dcdem else 0
+        self.slots = scene["dcdem.history_slots"] if self.dcdem else 16
+        c = scene.contact
+        k_t = c.k_t if c.k_t is not None else c.k_n * 2 * (1 - c.poisson) / (2 - c.poisson)
+        ct_ratio = c.damping_t_ratio if c.damping_t_ratio is not None else math.sqrt(k_t / c.k_n)
+        self.law = make_law(c.k_n, c.e_n, c.mu, k_t, ct_ratio, c.clip_tensile)
+        self.q = float(scene["dcdem.weight_exponent"])
+        self.measure = ("paper", "partner", "symmetric").index(scene["dcdem.overlap_measure"])
+        self.candidate = ("ds", "ds_plus_overlap").index(scene["dcdem.candidate_radius"])
+
+        pos, vel, radius = self._initial_state()
+        mass, inertia = initial.grain_mass(scene, radius)
+        self.dt = self._time_step(mass, radius)
+        self.step_count = 0
+        self.t = 0.0
+        self.n_steps = int(math.ceil(scene["time.t_end"] / self.dt - 1e-9))
+
+        self.box = self._box(pos)
+        r_max = float(radius.max())
+        ds_max = 2 * math.pi * r_max / self.n_points if self.dcdem else 0.0
+        # largest centre distance at which two grains interact, plus the candidate search
+        self.margin = ds_max * (2.0 if self.candidate else 1.0)
+        self.reach = 2.0 * r_max + self.margin + 1e-12
+        y_range = (float(pos[:, 1].min()) - r_max, float(pos[:, 1].max()) + r_max)
+        self.strips = Strips(self.comm, self.box, self.reach, y_range)
+        self.walls = self._walls()
+        mine = np.flatnonzero(self.strips.owner(pos[:, 1]) == self.strips.rank)
+        self.grains = Grains.create(pos[mine], vel[mine], radius[mine], mass[mine], inertia[mine],
+                                    gid=mine, n_points=self.n_points, slots=self.slots)
+        self.wall_force = np.zeros((len(self.walls), 2))
+        self.stats = np.zeros(STATS_SIZE)
+        self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo"), 0.0)
+        self.warned_lost_centre = False
+        self.recorders = []
+        self._place_points()
+        self.halo = self.strips.halo(self.grains, self.t)
+        self.compute_forces(dt_hist=0.0)
+
+    # ---- assembly from the scene
+    def _initial_state(self):
+        s = self.scene
+        if s["initial.kind"] == "impact_pair":
+            if s["domain.y_boundary"] != "none":
+                raise SceneError(f"{s.source}: initial.kind = 'impact_pair' needs domain.y_boundary = 'none'")
+            pos, vel, radius = initial.impact_pair(s)
+            initial.check_no_overlap(pos, radius)
+        else:
+            if s["domain.y_boundary"] == "none":
+                raise SceneError(f"{s.source}: initial.kind = 'random_pack' needs domain.y_boundary = "
+                                 "'walls' or 'lees_edwards'")
+            pos, vel, radius = initial.random_pack(s)
+            initial.check_no_overlap(pos, radius, s["domain.length_x"])
+        return pos, vel, radius
+
+    def _box(self, pos) -> Box:
+        s = self.scene
+        if s["domain.y_boundary"] == "none":
+            return Box(math.inf, math.inf, False, "none")
+        return Box(s["domain.length_x"], s["domain.length_y"], True, s["domain.y_boundary"],
+                   s["domain.shear_rate"] if s["domain.y_boundary"] == "lees_edwards" else 0.0)
+
+    def _walls(self) -> np.ndarray:
+        s = self.scene
+        if s["domain.y_boundary"] != "walls":
+            return np.zeros((0, 3))
+        return np.array([[0.0, 1.0, s["domain.wall_velocity_bottom"]],
+                         [s["domain.length_y"], -1.0, s["domain.wall_velocity_top"]]])
+
+    def _time_step(self, mass, radius) -> float:
+        """dt from steps_per_collision and the stiffest (lightest) pair, or the explicit dt;
+        refused above DT_SAFETY of the explicit limit 2/sqrt(k_n/m*)."""
+        s = self.scene
+        k_n, e_n = s["contact.k_n"], s["contact.e_n"]
+        light = np.sort(mass)[:2]
+        m_eff = light[0] * light[1] / (light[0] + light[1]) if len(mass) > 1 else mass[0]
+        t_c = contact_time(k_n, e_n, m_eff)
+        dt = s["time.dt"] if s["time.dt"] is not None else t_c / s["time.steps_per_collision"]
+        limit = DT_SAFETY * 2.0 / math.sqrt(k_n / m_eff)
+        if dt > limit:
+            key = "time.dt" if s["time.dt"] is not None else "time.steps_per_collision"
+            raise SceneError(
+                f"{s.source}: {key} gives dt = {dt:.4g} s, above the explicit stability limit "
+                f"{DT_SAFETY} * 2/sqrt(k_n/m*) = {limit:.4g} s of the lightest pair (m* = {m_eff:.4g} kg); "
+                f"use time.dt <= {limit:.4g} s or time.steps_per_collision >= {math.ceil(t_c / limit)}")
+        self.t_contact = t_c
+        return dt
+
+    def add_recorder(self, recorder):
+        self.recorders.append(recorder)
+        recorder.start(self)
+
+    # ---- one step
+    def _place_points(self):
+        if self.dcdem:
+            from .physics.surface import place_surface_points
+            g = self.grains
+            place_surface_points(g.pos, g.angle, g.radius, len(g), g.points)
+
+    def _move(self, h):
+        from .physics.integrate import drift
+        g = self.grains
+        drift(len(g), g.pos, g.angle, g.vel, g.spin, h)
+
+    def _kick(self, h):
+        from .physics.integrate import kick
+        g = self.grains
+        kick(len(g), g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, h)
+
+    def _after_move(self):
+        """Rigid surface points follow their grain; grains fold into the cell, migrate and
+        the halo is rebuilt for the new positions."""
+        t0 = time.perf_counter()
+        self._place_points()
+        self.strips.apply_box(self.grains, self.t)
+        self.grains = self.strips.migrate(self.grains)
+        self.halo = self.strips.halo(self.grains, self.t)
+        self.timers["halo"] += time.perf_counter() - t0
+
+    def step(self):
+        t0 = time.perf_counter()
+        dt = self.dt
+        if self.scene["time.integrator"] == "velocity_verlet":
+            self._kick(0.5 * dt)
+            self._move(dt)
+            self.step_count += 1
+            self.t = self.step_count * dt
+            self.timers["integrate"] += time.perf_counter() - t0
+            self._after_move()
+            self.compute_forces(dt)
+            t1 = time.perf_counter()
+            self._kick(0.5 * dt)
+        else:  # semi-implicit Euler: forces at the current state were computed last step
+            self._kick(dt)
+            self._move(dt)
+            self.step_count += 1
+            self.t = self.step_count * dt
+            self.timers["integrate"] += time.perf_counter() - t0
+            self._after_move()
+            self.compute_forces(dt)
+            t1 = time.perf_counter()
+        self.timers["integrate"] += time.perf_counter() - t1
+        for r in self.recorders:
+            r.after_step(self)
+
+    def compute_forces(self, dt_hist: float):
+        from .physics.neighbours import neighbour_lists
+        t0 = time.perf_counter()
+        g = self.grains
+        asm = Assembled.of(g, self.halo)
+        n_own, n_all = len(g), len(asm.gid)
+        g.force[:] = 0.0
+        g.torque[:] = 0.0
+        self.wall_force[:] = 0.0
+        stats = np.zeros(STATS_SIZE)
+        new = history.empty(n_own, self.slots)
+        self.contact_points = np.zeros(n_own, np.int64)
+        if n_own:
+            start, index = neighbour_lists(asm.pos, asm.radius, asm.gid, n_own, n_all, self.margin, self.reach)
+        t1 = time.perf_counter()
+        if n_own and self.dcdem:
+            from .physics.dcdem import dcdem_pair_forces
+            self.point_force, self.point_alpha = self._point_buffers(n_own)
+            dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
+                              asm.points, start, index, self.law, self.q, self.measure, self.candidate, dt_hist,
+                              g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+                              g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats)
+            if len(self.walls):
+                from .physics.walls import dcdem_wall_forces
+                dcdem_wall_forces(n_own, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
+                                  self.walls, self.law, self.q, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi,
+                                  *new, g.force, g.torque, self.contact_points, self.wall_force, stats)
+        elif n_own:
+            from .physics.dem import dem_pair_forces
+            dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, start, index,
+                            self.law, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+                            g.force, g.torque, stats)
+            if len(self.walls):
+                from .physics.walls import dem_wall_forces
+                dem_wall_forces(n_own, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
+                                dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+                                g.force, g.torque, self.wall_force, stats)
+        g.set_history(new)
+        t2 = time.perf_counter()
+        self.timers["neighbours"] += t1 - t0
+        self.timers["contacts"] += t2 - t1
+        self._guard(stats)
+
+    def _point_buffers(self, n_own):
+        """Per-point forces are kept only for scenes that record them (impact diagnostics)."""
+        if any(getattr(r, "wants_point_forces", False) for r in self.recorders):
+            return np.zeros((n_own, self.n_points, 2)), np.zeros((n_own, self.n_points))
+        return np.zeros((0, 1, 2)), np.zeros((0, 1))
+
+    def _guard(self, stats):
+        """Collective check each step: the same verdict, and the same message, on all ranks."""
+        g = self.grains
+        finite = bool(np.isfinite(g.force.sum() + g.torque.sum() + g.pos.sum() + g.vel.sum()))
+        flags = self.strips.max([stats[ST_MAX_OVERLAP], stats[ST_OVERFLOW], 0.0 if finite else 1.0,
+                                 stats[ST_MAX_POINTS], stats[ST_LOST_CENTRE]])
+        self.stats = self.strips.sum(stats)
+        self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[0], flags[3]
+        where = f"step {self.step_count} (t = {self.t:.6g} s)"
+        if flags[2]:
+            bad = self._first_bad_gid()
+            raise SimulationError(f"{where}: non-finite position, velocity or force on grain {bad}; "
+                                  "lower dt (time.steps_per_collision) or check the contact parameters")
+        limit = self.scene["guards.max_overlap_fraction"]
+        if flags[0] > limit:
+            mine = stats[ST_MAX_OVERLAP] == flags[0]
+            gid = int(self.strips.max([stats[ST_MAX_OVERLAP_GID] if mine else -1])[0])
+            raise SimulationError(f"{where}: grain {gid} overlaps by {flags[0]:.3g} of its radius, beyond "
+                                  f"guards.max_overlap_fraction = {limit} (small-deformation limit); "
+                                  "stiffen contact.k_n or lower the impact speed")
+        if flags[1]:
+            raise SimulationError(f"{where}: a grain has more tangential springs than "
+                                  f"dcdem.history_slots = {self.slots}; raise it")
+        if flags[4] and not self.warned_lost_centre:
+            self.warned_lost_centre = True
+            self.log(f"warning: {where}: {int(self.stats[ST_LOST_CENTRE])} grain pairs overlap by more than "
+                     "the candidate radius ds, so their contact centre has no partner points and the pair "
+                     "force drops (SPEC 3.9); consider dcdem.candidate_radius = 'ds_plus_overlap'")
+
+    def _first_bad_gid(self):
+        g = self.grains
+        bad = ~np.isfinite(np.c_[g.force, g.torque, g.pos, g.vel]).all(axis=1)
+        mine = float(g.gid[bad].min()) if bad.any() else math.inf
+        return int(-self.strips.max([-mine])[0]) if math.isfinite(-self.strips.max([-mine])[0]) else -1
+
+    # ---- running
+    def log(self, text):
+        if self.strips.rank == 0:
+            print(text, flush=True)
+
+    def run(self, n_steps: int | None = None, progress: bool | None = None):
+        n_steps = self.n_steps - self.step_count if n_steps is None else n_steps
+        show = (self.scene["output.progress"] if progress is None else progress) and self.strips.rank == 0
+        bar = None
+        if show and n_steps > 0:
+            from tqdm import tqdm
+            bar = tqdm(total=n_steps, unit="step", mininterval=1.0, dynamic_ncols=True,
+                       desc=f"{self.scene['scene.name']} ({self.strips.size} rank{'s' * (self.strips.size > 1)})")
+        try:
+            for k in range(n_steps):
+                self.step()
+                if bar is not None and (k % 50 == 49 or k == n_steps - 1):
+                    bar.update(k + 1 - bar.n)
+                    bar.set_postfix_str(f"t={self.t:.4g}s contacts={int(self.stats[ST_CONTACTS])}", refresh=False)
+        finally:
+            if bar is not None:
+                bar.close()
+        for r in self.recorders:
+            r.finish(self)
+
+    # ---- global views (collective)
+    def global_rows(self, fields=("gid", "pos", "vel", "angle", "spin", "radius")) -> dict | None:
+        """All grains' fields on rank 0, ordered by global id (None elsewhere)."""
+        g = self.grains
+        cols = [getattr(g, f).reshape(len(g), -1).astype(float) for f in fields]
+        rows = self.strips.gather_rows(np.hstack(cols) if len(g) else np.zeros((0, sum(c.shape[1] for c in cols))))
+        if rows is None:
+            return None
+        rows = rows[np.argsort(rows[:, 0], kind="stable")] if fields[0] == "gid" else rows
+        out, col = {}, 0
+        for f, c in zip(fields, cols):
+            w = c.shape[1]
+            v = rows[:, col:col + w]
+            out[f] = v[:, 0] if w == 1 and getattr(g, f).ndim == 1 else v
+            col += w
+        out["gid"] = out["gid"].astype(np.int64) if "gid" in out else None
+        return out
+
+    def momentum(self) -> np.ndarray:
+        """Total (p_x, p_y, L_z about the origin) of all grains, reduced over ranks."""
+        g = self.grains
+        p = g.mass[:, None] * g.vel
+        lz = np.sum(g.pos[:, 0] * p[:, 1] - g.pos[:, 1] * p[:, 0] + g.inertia * g.spin)
+        return self.strips.sum([p[:, 0].sum(), p[:, 1].sum(), lz])
+
+    def kinetic_energy(self) -> float:
+        g = self.grains
+        return float(self.strips.sum([0.5 * np.sum(g.mass * np.sum(g.vel**2, axis=1)) +
+                                      0.5 * np.sum(g.inertia * g.spin**2)])[0])

@@ -1,0 +1,120 @@
+"""Structure-of-arrays storage of grains and their surface points, keyed by global id.
+
+`Grains` holds the grains a rank owns, with everything that must travel when a grain
+migrates (state, surface points, tangential-spring history). `Halo` holds read-only copies
+of other grains (from neighbour strips or periodic images) that the force kernels read.
+Rows can be packed into one float64 matrix per message (ids are exact below 2**53).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .physics import history
+
+# field -> (per-grain shape, dtype); shapes with "P" use the number of surface points,
+# "K" the number of history slots
+OWNED = {
+    "gid": ((), np.int64), "pos": ((2,), np.float64), "vel": ((2,), np.float64),
+    "angle": ((), np.float64), "spin": ((), np.float64), "radius": ((), np.float64),
+    "mass": ((), np.float64), "inertia": ((), np.float64),
+    "force": ((2,), np.float64), "torque": ((), np.float64),
+    "points": (("P", 2), np.float64),
+    "h_n": ((), np.int32), "h_partner": (("K",), np.int64), "h_point": (("K",), np.int32),
+    "h_xi": (("K",), np.float64),
+}
+HALO = ("gid", "pos", "vel", "angle", "spin", "radius", "mass", "points")
+
+
+def _shape(spec, n_points, slots):
+    return tuple(n_points if s == "P" else slots if s == "K" else s for s in spec)
+
+
+class _Rows:
+    FIELDS: dict = {}
+
+    def __init__(self, n_points: int, slots: int, n: int = 0, **arrays):
+        self.n_points, self.slots = n_points, slots
+        for name, (spec, dtype) in self.FIELDS.items():
+            arr = arrays.get(name)
+            if arr is None:
+                arr = np.zeros((n,) + _shape(spec, n_points, slots), dtype)
+            setattr(self, name, np.ascontiguousarray(arr, dtype))
+
+    def __len__(self):
+        return len(self.gid)
+
+    def _like(self, **arrays):
+        return type(self)(self.n_points, self.slots, **arrays)
+
+    def take(self, index) -> "_Rows":
+        return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS})
+
+    @classmethod
+    def concat(cls, parts: list["_Rows"], n_points: int, slots: int) -> "_Rows":
+        if not parts:
+            return cls(n_points, slots)
+        return cls(n_points, slots, **{f: np.concatenate([getattr(p, f) for p in parts]) for f in cls.FIELDS})
+
+    # one float64 row per grain, for buffer-based MPI messages
+    def width(self) -> int:
+        return sum(int(np.prod(_shape(s, self.n_points, self.slots))) for s, _ in self.FIELDS.values())
+
+    def pack(self, index=None) -> np.ndarray:
+        rows = self if index is None else self.take(index)
+        cols = [getattr(rows, f).reshape(len(rows), -1).astype(np.float64) for f in self.FIELDS]
+        return np.ascontiguousarray(np.hstack(cols)) if cols else np.zeros((len(rows), 0))
+
+    def unpack(self, buf: np.ndarray) -> "_Rows":
+        n, arrays, col = len(buf), {}, 0
+        for f, (spec, dtype) in self.FIELDS.items():
+            shape = _shape(spec, self.n_points, self.slots)
+            w = int(np.prod(shape))
+            arrays[f] = buf[:, col:col + w].reshape((n,) + shape).astype(dtype)
+            col += w
+        return self._like(**arrays)
+
+
+class Grains(_Rows):
+    FIELDS = OWNED
+
+    @classmethod
+    def create(cls, pos, vel, radius, mass, inertia, gid=None, angle=None, spin=None,
+               n_points=0, slots=16) -> "Grains":
+        n = len(pos)
+        g = cls(n_points, slots, n,
+                pos=pos, vel=vel, radius=radius, mass=mass, inertia=inertia,
+                gid=np.arange(n) if gid is None else gid,
+                angle=np.zeros(n) if angle is None else angle,
+                spin=np.zeros(n) if spin is None else spin)
+        g.h_partner[:] = -9
+        return g
+
+    def empty_history(self):
+        return history.empty(len(self), self.slots)
+
+    def set_history(self, hist):
+        self.h_n, self.h_partner, self.h_point, self.h_xi = hist
+
+
+class Halo(_Rows):
+    FIELDS = {f: OWNED[f] for f in HALO}
+
+
+@dataclasses.dataclass
+class Assembled:
+    """Owned grains followed by halo grains, as the force kernels read them."""
+    n_own: int
+    gid: np.ndarray
+    pos: np.ndarray
+    vel: np.ndarray
+    angle: np.ndarray
+    spin: np.ndarray
+    radius: np.ndarray
+    mass: np.ndarray
+    points: np.ndarray
+
+    @classmethod
+    def of(cls, own: Grains, halo: Halo) -> "Assembled":
+        return cls(len(own), *(np.concatenate([getattr(own, f), getattr(halo, f)]) for f in HALO))
