@@ -1,0 +1,1 @@
+"""Diagnostics computed from a running simulation: impact traces, binned profiles."""

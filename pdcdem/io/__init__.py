@@ -1,0 +1,1 @@
+"""All file I/O: HDF5 snapshots, observables and restarts."""
