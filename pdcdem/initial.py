@@ -92,6 +92,9 @@ def random_pack(scene: Scene):
         else:
             vb, vt = scene["domain.wall_velocity_bottom"], scene["domain.wall_velocity_top"]
             vel[:, 0] = vb + (vt - vb) * pos[:, 1] / ly
+    if scene["initial.fluctuation"] > 0:
+        rng = np.random.default_rng(scene["scene.seed"])
+        vel += rng.normal(0.0, scene["initial.fluctuation"], vel.shape)
     return pos, vel, np.full(n, r)
 
 

@@ -101,6 +101,9 @@ SCHEMA: tuple[Key, ...] = (
     Key("initial", "velocity", str, "linear_shear", "-",
         "random_pack: start at rest or with the linear profile between the two wall speeds.",
         choices=("rest", "linear_shear")),
+    Key("initial", "fluctuation", FLOAT, 0.0, "m/s",
+        "random_pack: standard deviation of a seeded random velocity added to each component.",
+        _non_negative),
     # --- contact law (SPEC section 2)
     Key("contact", "k_n", FLOAT, 5e5, "N/m", "Normal spring stiffness.", _positive),
     Key("contact", "e_n", FLOAT, 0.8, "-", "Normal coefficient of restitution; sets C_n from the pair's reduced mass.",
