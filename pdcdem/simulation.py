@@ -165,13 +165,22 @@ class Simulation:
         if self.scene["time.integrator"] == "velocity_verlet":
             self._kick(0.5 * dt)
             self._move(dt)
+            # The dashpots and springs need v(t+dt), not the half-step velocity: predict it
+            # with the old forces and correct once the new ones are known. Without this the
+            # scheme is leapfrog (the same positions as semi-implicit Euler) and restitution
+            # is off by ~1% at 50 steps per collision.
+            self._kick(0.5 * dt)
             self.step_count += 1
             self.t = self.step_count * dt
             self.timers["integrate"] += time.perf_counter() - t0
             self._after_move()
+            g = self.grains
+            f_old, t_old = g.force.copy(), g.torque.copy()
             self.compute_forces(dt)
             t1 = time.perf_counter()
-            self._kick(0.5 * dt)
+            from .physics.integrate import kick_correct
+            g = self.grains
+            kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass, g.inertia, 0.5 * dt)
         else:  # semi-implicit Euler: forces at the current state were computed last step
             self._kick(dt)
             self._move(dt)

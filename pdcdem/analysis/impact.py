@@ -2,6 +2,8 @@
 
 Forces are those on grain 2 (gid 1), split along the line of centres: n points from grain 2
 towards grain 1, F_n = -F.n (> 0 pushes the grains apart), F_t = F.t with t = (-n_y, n_x).
+Velocity changes (restitution, tangential change) are taken along the line of centres at
+maximum overlap, with relative velocities of grain 1 with respect to grain 2.
 """
 from __future__ import annotations
 
@@ -65,6 +67,7 @@ class ImpactRecorder:
             "normal_force": -np.sum(f2 * n, 1),
             "tangential_force": np.sum(f2 * tan, 1),
             "overlap": a[:, 0, 10] + a[:, 1, 10] - d,
+            "normal": n,
             "points_in_contact_1": a[:, 0, 9],
             "points_in_contact_2": a[:, 1, 9],
             "force_sum": np.linalg.norm(f1 + f2, axis=1),  # pair-force asymmetry (0 for DEM)
@@ -105,7 +108,10 @@ def summarise(tr: dict, first_rows: np.ndarray) -> dict:
     i_end = len(t) - 1
     v_rel_0 = tr["velocity_1"][0] - tr["velocity_2"][0]
     v_rel_1 = tr["velocity_1"][i_end] - tr["velocity_2"][i_end]
-    n0 = np.array([1.0, 0.0])  # line of centres at first contact (initial.impact_pair)
+    # normal and tangent of the contact at maximum overlap: the line of centres turns a little
+    # while oblique grains slide, and mid-contact is the symmetric choice
+    n0 = tr["normal"][int(np.argmax(tr["overlap"]))]
+    t0 = np.array([-n0[1], n0[0]])
     p0 = m1 * tr["velocity_1"][0] + m2 * tr["velocity_2"][0]
     p1 = m1 * tr["velocity_1"][i_end] + m2 * tr["velocity_2"][i_end]
     contact_over = bool(np.isfinite(end) and end < t[-1])
@@ -117,7 +123,7 @@ def summarise(tr: dict, first_rows: np.ndarray) -> dict:
         "peak_tangential_force": float(np.max(np.abs(tr["tangential_force"]))),
         "peak_overlap": float(np.max(tr["overlap"])),
         "max_points_in_contact": int(np.max(tr["points_in_contact_2"])),
-        "tangential_velocity_change": float(((v_rel_1 - v_rel_0) @ np.array([0.0, 1.0]))),
+        "tangential_velocity_change": float((v_rel_1 - v_rel_0) @ t0),
         "spin_1": float(tr["spin_1"][-1]), "spin_2": float(tr["spin_2"][-1]),
         "momentum_error": float(np.linalg.norm(p1 - p0) / np.linalg.norm(p0)),
         "max_force_asymmetry": float(np.max(tr["force_sum"])),

@@ -1,0 +1,28 @@
+"""Small builders shared by the tests: scenes with overrides, and runs with impact diagnostics."""
+import math
+
+from mpi4py import MPI
+
+from pdcdem import scene as scn
+from pdcdem.analysis.impact import ImpactRecorder
+from pdcdem.simulation import Simulation, contact_time
+
+
+def load(name, **keys):
+    """Built-in scene with overrides given as section__key=value."""
+    return scn.load(name).with_values(**keys)
+
+
+def run_impact(name="normal_impact", comm=MPI.COMM_SELF, tail=0.3, **keys):
+    """Run an impact scene to the end of contact (t_end from the analytic t_c) and return
+    (simulation, recorder); the recorder's summary has restitution, duration, peaks."""
+    s = load(name, **keys)
+    r1, r2 = s["initial.radii"]
+    m1, m2 = (s["grains.density"] * math.pi * r * r * s["grains.thickness"] for r in (r1, r2))
+    t_c = contact_time(s["contact.k_n"], s["contact.e_n"], m1 * m2 / (m1 + m2))
+    t_end = s["initial.gap"] / s["initial.normal_speed"] + (1.0 + tail) * t_c
+    sim = Simulation(s.with_values(time__t_end=t_end, output__progress=False), comm)
+    rec = ImpactRecorder(s["output.surface_force_time"])
+    sim.add_recorder(rec)
+    sim.run()
+    return sim, rec

@@ -1,0 +1,102 @@
+"""Standard DEM against analytic linear spring-dashpot results (SPEC sections 2 and 8)."""
+import math
+
+import numpy as np
+import pytest
+from helpers import run_impact
+
+from pdcdem.simulation import contact_time
+
+
+@pytest.mark.parametrize("e_n", [0.3, 0.8, 0.95])
+@pytest.mark.parametrize("k_n", [1e5, 8e6])
+@pytest.mark.parametrize("radius_2", [0.05, 0.025])  # mass ratios 1 and 4
+def test_binary_impact_restitution_and_contact_time(e_n, k_n, radius_2):
+    sim, rec = run_impact(scene__method="dem", contact__e_n=e_n, contact__k_n=k_n, contact__mu=0.0,
+                          initial__radii=[0.05, radius_2], time__steps_per_collision=50.0)
+    m1, m2 = (7850 * math.pi * r * r for r in (0.05, radius_2))
+    t_c = contact_time(k_n, e_n, m1 * m2 / (m1 + m2))
+    s = rec.summary
+    assert s["restitution"] == pytest.approx(e_n, rel=5e-3)
+    assert s["contact_duration"] == pytest.approx(t_c, rel=1e-2)
+
+
+def test_semi_implicit_euler_restitution():
+    sim, rec = run_impact(scene__method="dem", contact__e_n=0.8, contact__mu=0.0,
+                          time__integrator="semi_implicit_euler", time__steps_per_collision=400.0)
+    assert rec.summary["restitution"] == pytest.approx(0.8, rel=5e-3)
+
+
+def test_elastic_frictionless_impact_conserves_energy():
+    sim, rec = run_impact(scene__method="dem", contact__e_n=1.0, contact__mu=0.0,
+                          time__steps_per_collision=200.0)
+    tr = rec.traces()
+    m = sim.grains.mass
+    e0 = 0.5 * (m[0] * tr["velocity_1"][0] @ tr["velocity_1"][0] + m[1] * tr["velocity_2"][0] @ tr["velocity_2"][0])
+    e1 = sim.kinetic_energy()
+    assert abs(e1 - e0) / e0 < 1e-6
+
+
+def test_clipped_tensile_force_restitution_matches_clipped_oscillator():
+    """With clip_tensile the dashpot cannot pull, so e rises above the set value; compare
+    with the clipped oscillator m x'' = -max(0, k x + c x') integrated finely (RK4)."""
+    e_n, k_n = 0.8, 8e6
+    sim, rec = run_impact(scene__method="dem", contact__e_n=e_n, contact__mu=0.0,
+                          contact__clip_tensile=True, time__steps_per_collision=400.0)
+    m = 7850 * math.pi * 0.05**2
+    m_eff = m / 2
+    beta = -2 * math.log(e_n) / math.sqrt(math.pi**2 + math.log(e_n) ** 2)
+    c = beta * math.sqrt(m_eff * k_n)
+
+    def acc(x, v):
+        return -max(0.0, k_n * x + c * v) / m_eff
+
+    x, v, h = 0.0, 0.15, contact_time(k_n, e_n, m_eff) / 1e5
+    while x >= 0.0:
+        k1 = (v, acc(x, v))
+        k2 = (v + 0.5 * h * k1[1], acc(x + 0.5 * h * k1[0], v + 0.5 * h * k1[1]))
+        k3 = (v + 0.5 * h * k2[1], acc(x + 0.5 * h * k2[0], v + 0.5 * h * k2[1]))
+        k4 = (v + h * k3[1], acc(x + h * k3[0], v + h * k3[1]))
+        x += h / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+        v += h / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+    e_clipped = -v / 0.15
+    assert e_clipped > e_n + 0.005  # the clip matters (about 0.808 for 0.8)
+    assert rec.summary["restitution"] == pytest.approx(e_clipped, rel=2e-3)
+
+
+def test_linear_and_angular_momentum_conserved_to_round_off():
+    """Frictional oblique impact of unequal grains: spin is exchanged, momentum is not lost."""
+    sim, rec = run_impact("oblique_impact", scene__method="dem", initial__radii=[0.05, 0.03],
+                          initial__impact_angle=30.0, contact__e_n=0.7, contact__mu=0.3)
+    tr = rec.traces()
+    g = sim.grains
+    m, J = g.mass, g.inertia
+    assert abs(tr["spin_1"][-1]) > 0.1  # friction did act
+    first = rec.rows[0][1]
+    pos0, vel0 = first[:, 1:3], first[:, 3:5]
+    p0 = (m[:, None] * vel0).sum(0)
+    l0 = np.sum(m * (pos0[:, 0] * vel0[:, 1] - pos0[:, 1] * vel0[:, 0]))
+    p1 = sim.momentum()
+    scale = np.linalg.norm(p0)
+    assert np.abs(p1[:2] - p0).max() / scale < 1e-13
+    assert abs(p1[2] - l0) / (scale * 0.1) < 1e-12
+    assert np.all(np.abs(J) > 0)
+
+
+@pytest.mark.parametrize("e_n", [1.0, 0.6])
+def test_full_sliding_oblique_impact_rigid_limit(e_n):
+    """Equal disks in full sliding (tan theta >= 3 mu (1+e)): each grain's spin is
+    omega R = 2 mu (1+e) (m*/m) v_n and the relative tangential velocity drops by mu (1+e) v_n.
+    The rigid limit is that of a short contact: at k_n = 8 MN/m the line of centres turns by
+    about 2.5 deg while the grains slide (3% less spin), so the test uses k_n = 800 MN/m."""
+    mu, v_n = 0.1, 0.6
+    theta = 50.0
+    assert math.tan(math.radians(theta)) >= 3 * mu * (1 + e_n)
+    sim, rec = run_impact("oblique_impact", scene__method="dem", contact__e_n=e_n, contact__mu=mu,
+                          contact__k_n=8e8, initial__impact_angle=theta, time__steps_per_collision=200.0)
+    s = rec.summary
+    R = 0.05
+    expected_spin = 2 * mu * (1 + e_n) * 0.5 * v_n / R
+    assert abs(s["spin_1"]) == pytest.approx(expected_spin, rel=1e-2)
+    assert abs(s["spin_2"]) == pytest.approx(expected_spin, rel=1e-2)
+    assert abs(s["tangential_velocity_change"]) == pytest.approx(mu * (1 + e_n) * v_n, rel=1e-2)
