@@ -88,15 +88,20 @@ def test_full_sliding_oblique_impact_rigid_limit(e_n):
     """Equal disks in full sliding (tan theta >= 3 mu (1+e)): each grain's spin is
     omega R = 2 mu (1+e) (m*/m) v_n and the relative tangential velocity drops by mu (1+e) v_n.
     The rigid limit is that of a short contact: at k_n = 8 MN/m the line of centres turns by
-    about 2.5 deg while the grains slide (3% less spin), so the test uses k_n = 800 MN/m."""
+    about 2.5 deg while the grains slide (3% less spin), so the test uses k_n = 800 MN/m.
+    The tensile force is clipped: unclipped, the dashpot's pull at the end of contact still
+    feeds the Coulomb cap mu |F_n| (as in LAMMPS gran/hooke) and adds ~4% spin at e = 0.6."""
     mu, v_n = 0.1, 0.6
     theta = 50.0
     assert math.tan(math.radians(theta)) >= 3 * mu * (1 + e_n)
     sim, rec = run_impact("oblique_impact", scene__method="dem", contact__e_n=e_n, contact__mu=mu,
-                          contact__k_n=8e8, initial__impact_angle=theta, time__steps_per_collision=200.0)
+                          contact__k_n=8e8, contact__clip_tensile=True, initial__impact_angle=theta,
+                          time__steps_per_collision=200.0)
     s = rec.summary
     R = 0.05
-    expected_spin = 2 * mu * (1 + e_n) * 0.5 * v_n / R
+    e = s["restitution"]  # a clipped dashpot restitutes a little more than e_n
+    assert e == pytest.approx(e_n, abs=0.05)
+    expected_spin = 2 * mu * (1 + e) * 0.5 * v_n / R
     assert abs(s["spin_1"]) == pytest.approx(expected_spin, rel=1e-2)
     assert abs(s["spin_2"]) == pytest.approx(expected_spin, rel=1e-2)
-    assert abs(s["tangential_velocity_change"]) == pytest.approx(mu * (1 + e_n) * v_n, rel=1e-2)
+    assert abs(s["tangential_velocity_change"]) == pytest.approx(mu * (1 + e) * v_n, rel=1e-2)
