@@ -1,0 +1,97 @@
+"""Scene files are validated into a frozen Scene; bad input is refused naming key and fix."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from pdcdem import scene as scn
+from pdcdem.initial import check_no_overlap
+from pdcdem.scene import SceneError
+from pdcdem.simulation import Simulation
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.mark.parametrize("name", scn.builtin_names())
+def test_builtin_scenes_load(name):
+    s = scn.load(name)
+    assert s["scene.name"] == name
+    assert s["scene.description"]
+
+
+def test_paper_scenes_are_present():
+    assert {"oblique_impact", "normal_impact", "soft_oblique_impact", "shear_cell",
+            "lees_edwards_shear"} <= set(scn.builtin_names())
+
+
+def test_scene_is_frozen_and_round_trips_through_toml(tmp_path):
+    s = scn.load("shear_cell")
+    with pytest.raises(Exception):
+        s.x = 1
+    f = tmp_path / "s.toml"
+    f.write_text(s.to_toml())
+    assert scn.load(str(f)).as_dict() == s.as_dict()
+
+
+@pytest.mark.parametrize("override, words", [
+    ("contact.k_nn=1", ["unknown key", "contact.k_nn", "k_n"]),
+    ("contact.k_n='stiff'", ["contact.k_n", "wrong type", "number"]),
+    ("contact.k_n=-5", ["contact.k_n", "> 0", "N/m"]),
+    ("grains.radius=0", ["grains.radius", "> 0"]),
+    ("initial.radii=[0.05, -0.01]", ["initial.radii", "radius must be > 0"]),
+    ("contact.e_n=0", ["contact.e_n", "(0, 1]"]),
+    ("contact.e_n=1.2", ["contact.e_n", "(0, 1]"]),
+    ("dcdem.points=2", ["dcdem.points", ">= 3"]),
+    ("scene.method=fem", ["scene.method", "'dem'", "'dcdem'"]),
+    ("contact.mu=true", ["contact.mu", "wrong type"]),
+    ("time.t_end=nan", ["time.t_end", "finite"]),
+])
+def test_bad_values_are_refused_with_the_key_named(override, words):
+    with pytest.raises(SceneError) as err:
+        scn.load("oblique_impact", [override])
+    for w in words:
+        assert w in str(err.value)
+
+
+def test_unknown_section_and_bad_toml(tmp_path):
+    f = tmp_path / "bad.toml"
+    f.write_text("[grain]\nradius = 1\n")
+    with pytest.raises(SceneError, match=r"unknown section \[grain\]"):
+        scn.load(str(f))
+    f.write_text("[grains\nradius = 1\n")
+    with pytest.raises(SceneError, match="not valid TOML"):
+        scn.load(str(f))
+    with pytest.raises(SceneError, match="no scene 'nosuch'"):
+        scn.load("nosuch")
+    with pytest.raises(SceneError, match="expected section.key=value"):
+        scn.load("oblique_impact", ["contact.k_n"])
+
+
+def test_overlapping_initial_grains_are_refused():
+    with pytest.raises(SceneError, match="initial grains 0 and 1 overlap"):
+        Simulation(scn.load("oblique_impact", ["initial.gap=-1e-3"]), MPI.COMM_SELF)
+    pos = np.array([[0.01, 0.5], [0.99, 0.5]])  # overlapping across the periodic x seam
+    with pytest.raises(SceneError, match="overlap"):
+        check_no_overlap(pos, np.full(2, 0.02), length_x=1.0)
+
+
+def test_time_step_over_the_explicit_limit_is_refused():
+    with pytest.raises(SceneError, match=r"time\.dt .*explicit stability limit.*use time\.dt <="):
+        Simulation(scn.load("oblique_impact", ["time.dt=3e-3"]), MPI.COMM_SELF)
+    with pytest.raises(SceneError, match=r"time\.steps_per_collision .*steps_per_collision >= 4"):
+        Simulation(scn.load("oblique_impact", ["time.steps_per_collision=2"]), MPI.COMM_SELF)
+
+
+def test_overfull_packing_is_refused():
+    with pytest.raises(SceneError, match="grains.count"):
+        Simulation(scn.load("shear_cell", ["grains.count=500", "grains.radius=0.03"]), MPI.COMM_SELF)
+
+
+def test_scene_key_docs_are_generated_from_the_schema():
+    """docs/scene-keys.md is `python -m pdcdem scenes --keys --markdown`: regenerate it when
+    this fails."""
+    assert (ROOT / "docs" / "scene-keys.md").read_text().strip() == scn.keys_markdown().strip()
+    text = scn.keys_markdown()
+    for key in scn.SCHEMA:
+        assert f"`{key.name}`" in text
