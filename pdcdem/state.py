@@ -63,8 +63,9 @@ class _Rows:
 
     def pack(self, index=None) -> np.ndarray:
         rows = self if index is None else self.take(index)
-        cols = [getattr(rows, f).reshape(len(rows), -1).astype(np.float64) for f in self.FIELDS]
-        return np.ascontiguousarray(np.hstack(cols)) if cols else np.zeros((len(rows), 0))
+        cols = [getattr(rows, f).reshape(len(rows), int(np.prod(_shape(spec, self.n_points, self.slots))))
+                for f, (spec, _) in self.FIELDS.items()]  # explicit widths: a 0-row array cannot use -1
+        return np.ascontiguousarray(np.hstack(cols), dtype=np.float64)
 
     def unpack(self, buf: np.ndarray) -> "_Rows":
         n, arrays, col = len(buf), {}, 0
