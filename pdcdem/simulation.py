@@ -8,6 +8,7 @@ rank count: forces on each owned grain are summed over neighbours in global-id o
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -20,6 +21,11 @@ from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OV
 from .physics.law import damping_beta, make_law
 from .scene import Scene, SceneError
 from .state import Assembled, Grains, Halo
+
+# Test hook only: "RANK:STEP:nan|raise" makes one rank go bad at one step (a grain's velocity
+# becomes NaN, or an exception), because no scene input fails on a single rank; the failure
+# tests use it to show that every rank then stops, naming the rank and the cause.
+TEST_FAULT = "PDCDEM_TEST_FAULT"
 
 DT_SAFETY = 0.5  # refuse dt above this fraction of the explicit limit 2/omega_0
 
@@ -75,6 +81,8 @@ class Simulation:
         self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo"), 0.0)
         self.warned_lost_centre = False
         self.recorders = []
+        fault = os.environ.get(TEST_FAULT, "").split(":")
+        self._fault = (int(fault[1]), fault[2]) if len(fault) == 3 and int(fault[0]) == self.strips.rank else None
         self._place_points()
         self.halo = self.strips.halo(self.grains, self.t)
         self.compute_forces(dt_hist=0.0)
@@ -153,8 +161,15 @@ class Simulation:
         """Rigid surface points follow their grain; grains fold into the cell, migrate and
         the halo is rebuilt for the new positions."""
         t0 = time.perf_counter()
+        if self._fault and self.step_count == self._fault[0]:
+            if self._fault[1] == "raise":
+                raise RuntimeError(f"{TEST_FAULT}: fault injected at step {self.step_count}")
+            self.grains.vel[:1] = np.nan
         self._place_points()
         self.strips.apply_box(self.grains, self.t)
+        every = self.scene["parallel.balance_every"]
+        if every and self.step_count % every == 0:  # the same steps on every rank: collective
+            self.strips.balance(self.grains.pos[:, 1], 1.0 + self.contact_points)
         self.grains = self.strips.migrate(self.grains)
         self.halo = self.strips.halo(self.grains, self.t)
         self.timers["halo"] += time.perf_counter() - t0
@@ -259,8 +274,9 @@ class Simulation:
         limit = self.scene["guards.max_overlap_fraction"]
         if flags[0] > limit:
             mine = stats[ST_MAX_OVERLAP] == flags[0]
-            gid = int(self.strips.max([stats[ST_MAX_OVERLAP_GID] if mine else -1])[0])
-            raise SimulationError(f"{where}: grain {gid} overlaps by {flags[0]:.3g} of its radius, beyond "
+            gid, rank = self.strips.locate(stats[ST_MAX_OVERLAP_GID] if mine else math.inf)
+            raise SimulationError(f"{where}: grain {int(gid)} (rank {rank}) overlaps by {flags[0]:.3g} of its "
+                                  f"radius, beyond "
                                   f"guards.max_overlap_fraction = {limit} (small-deformation limit); "
                                   "stiffen contact.k_n or lower the impact speed")
         if flags[1]:
@@ -274,9 +290,13 @@ class Simulation:
 
     def _first_bad_gid(self):
         g = self.grains
-        bad = ~np.isfinite(np.c_[g.force, g.torque, g.pos, g.vel]).all(axis=1)
-        mine = float(g.gid[bad].min()) if bad.any() else math.inf
-        return int(-self.strips.max([-mine])[0]) if math.isfinite(-self.strips.max([-mine])[0]) else -1
+        # a bad state first (its neighbours' forces follow from it), then a bad force
+        for fields in (np.c_[g.pos, g.vel, g.angle, g.spin], np.c_[g.force, g.torque]):
+            bad = ~np.isfinite(fields).all(axis=1)
+            gid, rank = self.strips.locate(float(g.gid[bad].min()) if bad.any() else math.inf)
+            if math.isfinite(gid):
+                return f"{int(gid)} (rank {rank})"
+        return "(not found)"
 
     # ---- running
     def log(self, text):

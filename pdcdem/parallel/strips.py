@@ -5,7 +5,9 @@ made here without messages). In y the ranks form a chain (walls, open) or a ring
 (Lees-Edwards), whose closing link carries the shift dX(t) and the velocity jump. One rank
 is the same code: its ring neighbour is itself.
 
-All messages are buffer-based (numpy rows packed by `state`), never pickled objects.
+All messages are buffer-based (numpy rows packed by `state` and `rows`), never pickled objects.
+The 1-rank and N-rank runs give the same bits because a halo row is an exact copy, images are
+made by the same arithmetic on every rank count, and the kernels sum forces in global-id order.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..state import Grains, Halo
+from .rows import HEAD, halo_width, image_rows, pack_halo
 
 
 class DecompositionError(ValueError):
@@ -48,6 +51,15 @@ def wrap_x(x, length):
 
 
 class Strips:
+    """The decomposition of one cell over the ranks of `comm` (the only owner of that comm).
+
+    counters: local tallies since the start, for diagnostics and tests: `migrated` grains
+    sent to another strip, `x_folds` and `le_folds` grains folded back across the periodic x
+    seam and the Lees-Edwards seam, `balances` edge moves. `le_momentum` is the x momentum the
+    seam's velocity jump gave to the folded grains (sum of m du), so the momentum of a
+    Lees-Edwards cell can be balanced exactly.
+    """
+
     def __init__(self, comm, box: Box, reach: float, y_range: tuple[float, float] | None = None):
         """reach: interaction range (largest centre distance at which grains interact)."""
         self.comm, self.box, self.reach = comm, box, reach
@@ -60,9 +72,12 @@ class Strips:
             lo, hi = y_range if y_range else (0.0, 1.0)
         else:
             lo, hi = 0.0, box.length_y
-        self.set_edges(np.linspace(lo, hi, self.size + 1))
         self.ring = box.y_boundary == "lees_edwards"
-        self.halo_seconds = 0.0
+        self.set_edges(np.linspace(lo, hi, self.size + 1))
+        self.counters = dict.fromkeys(("migrated", "x_folds", "le_folds", "balances"), 0)
+        self.le_momentum = 0.0
+        self.halo_seconds = 0.0     # building and exchanging the halo
+        self.migrate_seconds = 0.0  # migration and load balance
 
     # ---- geometry
     def set_edges(self, edges: np.ndarray):
@@ -72,9 +87,12 @@ class Strips:
         height = np.diff(edges)
         if self.size > 1 and np.min(height) < self.reach:
             k = int(np.argmin(height))
+            span = self.box.length_y if self.box.y_boundary != "none" else edges[-2] - edges[1]
+            most = max(1, int(span / self.reach)) if math.isfinite(span) else self.size - 1
             raise DecompositionError(
-                f"strip {k} is {height[k]:.4g} m high, less than the interaction range {self.reach:.4g} m: "
-                f"use fewer ranks (at most {int(self.box.length_y / self.reach)} for this cell)")
+                f"{self.size} strips: strip {k} is {height[k]:.4g} m high, less than the interaction range "
+                f"{self.reach:.4g} m (2 R_max + candidate margin), so a grain could reach past its neighbour "
+                f"strip; use fewer ranks (at most {most} for this cell) or a taller cell")
         self.edges = edges
 
     def owner(self, y: np.ndarray) -> np.ndarray:
@@ -85,14 +103,19 @@ class Strips:
         if self.ring:
             dx_le, u = self.box.le_shift(t), self.box.le_velocity
             for sign, mask in ((-1.0, g.pos[:, 1] >= self.box.length_y), (1.0, g.pos[:, 1] < 0.0)):
-                if mask.any():
+                n = int(np.count_nonzero(mask))
+                if n:
                     self._shift(g, mask, sign * dx_le, sign * self.box.length_y, sign * u)
+                    self.counters["le_folds"] += n
+                    self.le_momentum += sign * u * float(g.mass[mask].sum())
         if self.box.periodic_x:
             old = g.pos[:, 0].copy()
             g.pos[:, 0] = wrap_x(g.pos[:, 0], self.box.length_x)
             moved = g.pos[:, 0] != old
-            if moved.any() and g.n_points:
-                g.points[moved, :, 0] += (g.pos[moved, 0] - old[moved])[:, None]
+            if moved.any():
+                self.counters["x_folds"] += int(np.count_nonzero(moved))
+                if g.n_points:
+                    g.points[moved, :, 0] += (g.pos[moved, 0] - old[moved])[:, None]
 
     def _shift(self, g, mask, dx, dy, du):
         g.pos[mask, 0] += dx
@@ -102,103 +125,139 @@ class Strips:
             g.points[mask, :, 0] += dx
             g.points[mask, :, 1] += dy
 
+    # ---- load balance
+    def balance(self, y: np.ndarray, work: np.ndarray) -> bool:
+        """Move the strip edges (collectively) so that each strip holds about the same estimated
+        work; y and work are this rank's grains' heights and work estimates (e.g. 1 + contact
+        points). The walls / the Lees-Edwards seam stay at y = 0 and L_y; strips keep at
+        least the interaction range. Rank 0 computes the edges from the summed work histogram
+        and broadcasts them, so every rank has the same bits. Returns True if they moved;
+        grains then migrate to their new owners at the next `migrate`."""
+        if self.size == 1 or self.box.y_boundary == "none":
+            return False  # open y (impact scenes) keeps its edges
+        t0 = MPI.Wtime()
+        lo, hi = self.edges[0], self.edges[-1]
+        n_bins = max(64 * self.size, int(math.ceil(8.0 * (hi - lo) / self.reach)))
+        hist = np.histogram(np.clip(y, lo, hi), bins=n_bins, range=(lo, hi), weights=work)[0]
+        total = np.empty_like(hist) if self.rank == 0 else None
+        self.comm.Reduce(hist, total, op=MPI.SUM, root=0)
+        edges = balanced_edges(total, lo, hi, self.size, self.reach) if self.rank == 0 else np.empty(self.size + 1)
+        self.comm.Bcast(edges, root=0)
+        moved = not np.array_equal(edges, self.edges)
+        if moved:
+            self.set_edges(edges)
+            self.counters["balances"] += 1
+        self.migrate_seconds += MPI.Wtime() - t0
+        return moved
+
     # ---- migration: every grain goes to the rank whose strip holds it
     def migrate(self, g: Grains) -> Grains:
+        """Send the grains that left this strip, with all their state, points and tangential
+        histories, to their new owners (any rank, so edges moved by `balance` work too)."""
         if self.size == 1:
             return g
+        t0 = MPI.Wtime()
         dest = self.owner(g.pos[:, 1])
-        order = np.argsort(dest, kind="stable")
-        counts = np.bincount(dest, minlength=self.size).astype(np.int64)
-        width = g.width()
+        leave = np.flatnonzero(dest != self.rank)
+        leave = leave[np.argsort(dest[leave], kind="stable")]
+        counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
         recv_counts = np.empty(self.size, np.int64)
         self.comm.Alltoall(counts, recv_counts)
-        send = g.pack(order)
+        width = g.width()
+        send = g.pack(leave) if len(leave) else np.empty((0, width))
         recv = np.empty((int(recv_counts.sum()), width))
         self.comm.Alltoallv([send, (counts * width, None), MPI.DOUBLE],
                             [recv, (recv_counts * width, None), MPI.DOUBLE])
-        return g.unpack(recv)
+        self.counters["migrated"] += len(leave)
+        if len(leave) or len(recv):
+            stay = g.take(np.flatnonzero(dest == self.rank)) if len(leave) else g
+            g = Grains.concat([stay, g.unpack(recv)], g.n_points, g.slots)
+        self.migrate_seconds += MPI.Wtime() - t0
+        return g
 
     # ---- halo: copies of grains within reach of this strip, from the neighbour strips
     def halo(self, g: Grains, t: float) -> Halo:
+        """Grains of the neighbour strips within reach of this strip (through the Lees-Edwards
+        seam where the ring closes) and the periodic x images of those and of the owned grains
+        within reach of the x seam, with their surface points. One non-blocking exchange per
+        step with each neighbour strip, of packed rows (rows.py)."""
         t0 = MPI.Wtime()
-        parts = []
-        if self.ring or self.size > 1:
-            parts += self._exchange_y(g, t)
-        local = Halo.concat([Halo(g.n_points, g.slots, **{f: getattr(g, f) for f in Halo.FIELDS})] + parts,
-                            g.n_points, g.slots)
-        images = self._x_images(local) if self.box.periodic_x else None
-        halo = Halo.concat(parts + ([images] if images is not None else []), g.n_points, g.slots)
+        received = self._exchange_y(g, t) if (self.ring or self.size > 1) else []
+        halo = self._unpack(self._with_x_images(g, received), g)
         self.halo_seconds += MPI.Wtime() - t0
         return halo
 
-    def _exchange_y(self, g: Grains, t: float) -> list[Halo]:
+    def _exchange_y(self, g: Grains, t: float) -> list[np.ndarray]:
         y = g.pos[:, 1]
         lo, hi = self.edges[self.rank], self.edges[self.rank + 1]
-        parts = []
+        width = halo_width(g.n_points)
+        sent, requests, received = {}, [], []
         # down: my bottom layer goes to the strip below; up: my top layer to the strip above
         for direction in (-1, +1):
             dest = self.rank + direction
+            seam = not 0 <= dest < self.size
+            if seam and not self.ring:
+                continue
+            sel = np.flatnonzero(y < lo + self.reach) if direction < 0 else np.flatnonzero(y >= hi - self.reach)
+            buf = np.empty((len(sel), width))
+            if seam:  # through the Lees-Edwards link: the image one cell up (going down) or down
+                s = -float(direction)
+                dx, dy, du = s * self.box.le_shift(t), s * self.box.length_y, s * self.box.le_velocity
+                pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points,
+                               buf, 0, dx, dy, du, self.box.length_x)
+            else:
+                pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points,
+                               buf, 0, 0.0, 0.0, 0.0, 0.0)
+            dest %= self.size
+            sent[direction] = buf
+            if dest != self.rank:
+                requests.append(self.comm.Isend(buf, dest=dest, tag=_HALO_TAG + direction))
+        for direction in (-1, +1):
             source = self.rank - direction
-            seam_out = dest < 0 or dest >= self.size
-            seam_in = source < 0 or source >= self.size
-            if not self.ring:
-                dest = dest if not seam_out else MPI.PROC_NULL
-                source = source if not seam_in else MPI.PROC_NULL
-            else:
-                dest %= self.size
-                source %= self.size
-            if dest == MPI.PROC_NULL:
-                send = np.zeros((0, 0))
-            else:
-                sel = np.flatnonzero(y < lo + self.reach) if direction < 0 else np.flatnonzero(y >= hi - self.reach)
-                rows = Halo(g.n_points, g.slots, **{f: getattr(g, f)[sel] for f in Halo.FIELDS})
-                if seam_out:
-                    rows = self._through_seam(rows, t, up=direction < 0)
-                send = rows.pack()
-            recv = self._sendrecv(send, dest, source, g, tag=10 + direction)
-            if recv is not None:
-                parts.append(Halo(g.n_points, g.slots).unpack(recv))
-        return parts
+            if not 0 <= source < self.size and not self.ring:
+                continue
+            source %= self.size
+            if source == self.rank:  # a ring of one rank sends to itself
+                received.append(sent[direction])
+                continue
+            status = MPI.Status()
+            message = self.comm.Mprobe(source=source, tag=_HALO_TAG + direction, status=status)
+            buf = np.empty((status.Get_count(MPI.DOUBLE) // width, width))
+            message.Recv(buf)
+            received.append(buf)
+        MPI.Request.Waitall(requests)
+        return received
 
-    def _through_seam(self, rows: Halo, t: float, up: bool) -> Halo:
-        """Image of rows one cell up (+L_y, +dX, +U) or down, for the Lees-Edwards link."""
-        s = 1.0 if up else -1.0
-        old_x = rows.pos[:, 0].copy()
-        rows.pos[:, 0] = wrap_x(rows.pos[:, 0] + s * self.box.le_shift(t), self.box.length_x)
-        rows.pos[:, 1] += s * self.box.length_y
-        rows.vel[:, 0] += s * self.box.le_velocity
-        if rows.n_points:
-            rows.points[:, :, 0] += (rows.pos[:, 0] - old_x)[:, None]
-            rows.points[:, :, 1] += s * self.box.length_y
-        return rows
+    def _with_x_images(self, g: Grains, received: list[np.ndarray]) -> np.ndarray:
+        """Received rows followed by the periodic images across the x seam of the owned and
+        received grains within reach of it."""
+        width = halo_width(g.n_points)
+        recv = received[0] if len(received) == 1 else (
+            np.concatenate(received) if received else np.empty((0, width)))
+        if not self.box.periodic_x:
+            return recv
+        L, reach = self.box.length_x, self.reach
+        x, rx = g.pos[:, 0], recv[:, 1]
+        own = ((L, np.flatnonzero(x < reach)), (-L, np.flatnonzero(x >= L - reach)))
+        got = ((L, np.flatnonzero(rx < reach)), (-L, np.flatnonzero(rx >= L - reach)))
+        out = np.empty((len(recv) + sum(len(s) for _, s in own + got), width))
+        out[:len(recv)] = recv
+        row = len(recv)
+        for shift, sel in own:
+            pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points,
+                           out, row, shift, 0.0, 0.0, 0.0)
+            row += len(sel)
+        for shift, sel in got:
+            image_rows(recv, sel, shift, out, row)
+            row += len(sel)
+        return out
 
-    def _sendrecv(self, send, dest, source, g, tag):
-        width = Halo(g.n_points, g.slots).width()
-        if dest == self.rank and source == self.rank:
-            return send if len(send) else None  # a ring of one rank sends to itself
-        n_send = np.array([len(send)], np.int64)
-        n_recv = np.zeros(1, np.int64)
-        self.comm.Sendrecv(n_send, dest=dest, sendtag=tag, recvbuf=n_recv, source=source, recvtag=tag)
-        if source == MPI.PROC_NULL:
-            n_recv[0] = 0
-        recv = np.empty((int(n_recv[0]), width))
-        sendbuf = send if len(send) else np.empty((0, width))
-        self.comm.Sendrecv(np.ascontiguousarray(sendbuf), dest=dest, sendtag=tag + 100,
-                           recvbuf=recv, source=source, recvtag=tag + 100)
-        return recv if source != MPI.PROC_NULL and len(recv) else None
-
-    def _x_images(self, rows: Halo) -> Halo | None:
-        """Periodic images across the x seam of owned and received grains within reach."""
-        L, x = self.box.length_x, rows.pos[:, 0]
-        out = []
-        for shift, sel in ((L, np.flatnonzero(x < self.reach)), (-L, np.flatnonzero(x >= L - self.reach))):
-            if len(sel):
-                img = rows.take(sel)
-                img.pos[:, 0] += shift
-                if img.n_points:
-                    img.points[:, :, 0] += shift
-                out.append(img)
-        return Halo.concat(out, rows.n_points, rows.slots) if out else None
+    @staticmethod
+    def _unpack(buf: np.ndarray, g: Grains) -> Halo:
+        n, h = len(buf), HEAD
+        return Halo(g.n_points, g.slots, gid=buf[:, 0].astype(np.int64), pos=buf[:, 1:3], vel=buf[:, 3:5],
+                    angle=buf[:, 5], spin=buf[:, 6], radius=buf[:, 7], mass=buf[:, 8],
+                    points=buf[:, h:].reshape(n, g.n_points, 2))
 
     # ---- collective helpers (every scheduling decision must be the same on all ranks)
     def sum(self, values) -> np.ndarray:
@@ -217,15 +276,48 @@ class Strips:
         self.comm.Allreduce(buf, out, op=MPI.MAX)
         return out
 
+    def locate(self, value: float) -> tuple[float, int]:
+        """The smallest of the ranks' values and the rank that holds it (inf: none)."""
+        if self.size == 1:
+            return float(value), 0
+        out = np.empty(self.size)
+        self.comm.Allgather(np.array([value], np.float64), out)
+        r = int(np.argmin(out))
+        return float(out[r]), r
+
     def gather_rows(self, rows: np.ndarray) -> np.ndarray | None:
         """All ranks' rows (n_i, w) on rank 0, else None."""
         rows = np.ascontiguousarray(rows, np.float64)
         if self.size == 1:
             return rows.copy()
-        counts = self.comm.gather(rows.size, root=0)
+        counts = np.empty(self.size, np.int64) if self.rank == 0 else None
+        self.comm.Gather(np.array([rows.size], np.int64), counts, root=0)
         if self.rank == 0:
-            out = np.empty(sum(counts))
+            out = np.empty(int(counts.sum()))
             self.comm.Gatherv(rows.ravel(), [out, counts], root=0)
             return out.reshape(-1, rows.shape[1]) if rows.ndim == 2 else out
         self.comm.Gatherv(rows.ravel(), None, root=0)
         return None
+
+
+_HALO_TAG = 10
+
+
+def balanced_edges(work: np.ndarray, lo: float, hi: float, n_strips: int, min_height: float) -> np.ndarray:
+    """Edges lo = e_0 < ... < e_n = hi that split a work histogram (equal bins over [lo, hi])
+    into n strips of equal work (linear within a bin), then pushed apart so that every strip
+    is at least min_height high (possible while hi - lo >= n * min_height)."""
+    work = np.asarray(work, float)
+    bins = np.linspace(lo, hi, len(work) + 1)
+    # a small uniform floor keeps the cumulative work strictly increasing (empty bins, no work)
+    floor = 1e-9 * max(float(work.sum()), 1.0) / len(work)
+    cum = np.concatenate([[0.0], np.cumsum(work + floor)])
+    targets = cum[-1] * np.arange(1, n_strips) / n_strips
+    edges = np.concatenate([[lo], np.interp(targets, cum, bins), [hi]])
+    h = min_height * (1.0 + 1e-9)
+    for k in range(1, n_strips):
+        edges[k] = max(edges[k], edges[k - 1] + h)
+    for k in range(n_strips - 1, 0, -1):
+        edges[k] = min(edges[k], edges[k + 1] - h)
+    edges[0], edges[-1] = lo, hi
+    return edges
