@@ -22,7 +22,11 @@ from .rows import HEAD, halo_width, image_rows, pack_halo
 
 
 class DecompositionError(ValueError):
-    pass
+    """A decomposition refused on every rank alike (bad scene or rank count)."""
+
+
+class StripError(RuntimeError):
+    """A broken state seen by one rank only (the command line then aborts all ranks)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +78,7 @@ class Strips:
             lo, hi = 0.0, box.length_y
         self.ring = box.y_boundary == "lees_edwards"
         self.set_edges(np.linspace(lo, hi, self.size + 1))
+        self._edges_moved = False
         self.counters = dict.fromkeys(("migrated", "x_folds", "le_folds", "balances"), 0)
         self.le_momentum = 0.0
         self.halo_seconds = 0.0     # building and exchanging the halo
@@ -147,33 +152,76 @@ class Strips:
         if moved:
             self.set_edges(edges)
             self.counters["balances"] += 1
+            self._edges_moved = True  # the next migration may send grains past a neighbour
         self.migrate_seconds += MPI.Wtime() - t0
         return moved
 
     # ---- migration: every grain goes to the rank whose strip holds it
     def migrate(self, g: Grains) -> Grains:
         """Send the grains that left this strip, with all their state, points and tangential
-        histories, to their new owners (any rank, so edges moved by `balance` work too)."""
+        histories, to their new owners. In one step a grain moves far less than a strip
+        height, so it goes to a neighbour strip: one non-blocking exchange per neighbour.
+        After `balance` moved the edges, grains may go to any rank (one all-to-all)."""
         if self.size == 1:
             return g
         t0 = MPI.Wtime()
         dest = self.owner(g.pos[:, 1])
         leave = np.flatnonzero(dest != self.rank)
-        leave = leave[np.argsort(dest[leave], kind="stable")]
-        counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
-        recv_counts = np.empty(self.size, np.int64)
-        self.comm.Alltoall(counts, recv_counts)
-        width = g.width()
-        send = g.pack(leave) if len(leave) else np.empty((0, width))
-        recv = np.empty((int(recv_counts.sum()), width))
-        self.comm.Alltoallv([send, (counts * width, None), MPI.DOUBLE],
-                            [recv, (recv_counts * width, None), MPI.DOUBLE])
+        if self._edges_moved:
+            self._edges_moved = False
+            recv = self._migrate_anywhere(g, dest, leave)
+        else:
+            recv = self._migrate_to_neighbours(g, dest, leave)
         self.counters["migrated"] += len(leave)
         if len(leave) or len(recv):
             stay = g.take(np.flatnonzero(dest == self.rank)) if len(leave) else g
             g = Grains.concat([stay, g.unpack(recv)], g.n_points, g.slots)
         self.migrate_seconds += MPI.Wtime() - t0
         return g
+
+    def _neighbours(self) -> list[int]:
+        """The distinct ranks of the strips below and above (one rank twice in a ring of 2)."""
+        near = [self.rank + d for d in (-1, 1)]
+        near = [r % self.size for r in near] if self.ring else [r for r in near if 0 <= r < self.size]
+        return [r for r in dict.fromkeys(near) if r != self.rank]
+
+    def _migrate_to_neighbours(self, g, dest, leave) -> np.ndarray:
+        width = g.width()
+        near = self._neighbours()
+        far = np.setdiff1d(dest[leave], near)
+        if len(far):
+            a = leave[np.isin(dest[leave], far)][0]
+            # one rank only sees this: not a DecompositionError (refused on every rank alike),
+            # so the command line ends all ranks (MPI Abort) instead of waiting for this one
+            raise StripError(
+                f"rank {self.rank}: grain {g.gid[a]} at y = {g.pos[a, 1]:.6g} m left strip {self.rank} "
+                f"[{self.edges[self.rank]:.6g}, {self.edges[self.rank + 1]:.6g}) for strip {dest[a]}, beyond the "
+                "neighbour strips, in one step: the state is broken (lower dt or check the input)")
+        requests = []
+        for r in near:
+            send = g.pack(leave[dest[leave] == r])
+            requests.append(self.comm.Isend(send, dest=r, tag=_MIGRATE_TAG))
+        parts = []
+        for r in near:
+            status = MPI.Status()
+            message = self.comm.Mprobe(source=r, tag=_MIGRATE_TAG, status=status)
+            buf = np.empty((status.Get_count(MPI.DOUBLE) // width, width))
+            message.Recv(buf)
+            parts.append(buf)
+        MPI.Request.Waitall(requests)
+        return parts[0] if len(parts) == 1 else np.concatenate(parts)
+
+    def _migrate_anywhere(self, g, dest, leave) -> np.ndarray:
+        leave = leave[np.argsort(dest[leave], kind="stable")]
+        counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
+        recv_counts = np.empty(self.size, np.int64)
+        self.comm.Alltoall(counts, recv_counts)
+        width = g.width()
+        send = g.pack(leave)
+        recv = np.empty((int(recv_counts.sum()), width))
+        self.comm.Alltoallv([send, (counts * width, None), MPI.DOUBLE],
+                            [recv, (recv_counts * width, None), MPI.DOUBLE])
+        return recv
 
     # ---- halo: copies of grains within reach of this strip, from the neighbour strips
     def halo(self, g: Grains, t: float) -> Halo:
@@ -299,8 +347,34 @@ class Strips:
         self.comm.Gatherv(rows.ravel(), None, root=0)
         return None
 
+    # ---- for collective output (io/collective.py): id-ordered tables across ranks
+    def exscan(self, n: int) -> tuple[int, int]:
+        """(sum of n over the lower ranks, sum over all ranks): where this rank's rows start
+        in a table shared by all ranks, and the table's length."""
+        if self.size == 1:
+            return 0, int(n)
+        below = self.comm.exscan(int(n))
+        return (below or 0), int(self.comm.allreduce(int(n)))
 
-_HALO_TAG = 10
+    def exchange_rows(self, rows: np.ndarray, dest: np.ndarray) -> np.ndarray:
+        """Send rows[i] (float64, (n, w)) to rank dest[i] (Alltoallv); the rows received,
+        in rank order. Every rank calls it, with or without rows."""
+        rows = np.ascontiguousarray(rows, np.float64)
+        if self.size == 1:
+            return rows.copy()
+        width = rows.shape[1]
+        order = np.argsort(dest, kind="stable")
+        counts = np.bincount(dest, minlength=self.size).astype(np.int64)
+        recv_counts = np.empty(self.size, np.int64)
+        self.comm.Alltoall(counts, recv_counts)
+        recv = np.empty((int(recv_counts.sum()), width))
+        self.comm.Alltoallv([np.ascontiguousarray(rows[order]), (counts * width, None), MPI.DOUBLE],
+                            [recv, (recv_counts * width, None), MPI.DOUBLE])
+        return recv
+
+
+_HALO_TAG = 10     # + direction (-1, +1): the two halo messages of a step
+_MIGRATE_TAG = 20
 
 
 def balanced_edges(work: np.ndarray, lo: float, hi: float, n_strips: int, min_height: float) -> np.ndarray:
