@@ -1,0 +1,204 @@
+"""Strip geometry without MPI partners: refusal of thin strips, balanced edges, the
+Lees-Edwards seam arithmetic, halo rows and images on one rank (SPEC section 5)."""
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from pdcdem.parallel.rows import HEAD, halo_width, pack_halo
+from pdcdem.parallel.strips import Box, DecompositionError, Strips, balanced_edges
+from pdcdem.state import Grains
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class FakeComm:
+    """Rank and size only: enough for the geometry checks made before any message."""
+
+    def __init__(self, rank, size):
+        self.rank, self.size = rank, size
+
+    def Get_rank(self):
+        return self.rank
+
+    def Get_size(self):
+        return self.size
+
+
+WALLS = Box(1.0, 1.0, True, "walls")
+LE = Box(1.0, 1.0, True, "lees_edwards", shear_rate=2.0)
+
+
+def test_strips_narrower_than_interaction_range_are_refused():
+    reach = 0.0414
+    Strips(FakeComm(0, 24), WALLS, reach)  # 24 strips of 0.0417 m: just enough
+    with pytest.raises(DecompositionError, match=r"less than the interaction range 0\.0414 m.*at most 24"):
+        Strips(FakeComm(0, 25), WALLS, reach)
+    with pytest.raises(DecompositionError, match="interaction range"):
+        Strips(FakeComm(1, 2), Box(1.0, 0.07, True, "lees_edwards"), reach)
+
+
+def test_moved_edges_are_refused_when_too_close():
+    s = Strips(FakeComm(0, 3), WALLS, 0.1)
+    with pytest.raises(DecompositionError, match="strip 1 is 0.05 m high"):
+        s.set_edges([0.0, 0.4, 0.45, 1.0])
+
+
+def test_cell_not_longer_than_twice_the_range_is_refused():
+    with pytest.raises(DecompositionError, match="length_x"):
+        Strips(FakeComm(0, 1), Box(0.08, 1.0, True, "walls"), 0.0414)
+
+
+def test_owner_of_heights():
+    s = Strips(FakeComm(0, 4), WALLS, 0.1)
+    y = np.array([0.0, 0.2499, 0.25, 0.6, 0.9999, 1.0])
+    assert s.owner(y).tolist() == [0, 0, 1, 2, 3, 3]
+
+
+def test_balanced_edges_split_work_evenly():
+    work = np.ones(100)
+    assert np.allclose(balanced_edges(work, 0.0, 1.0, 4, 0.05), [0.0, 0.25, 0.5, 0.75, 1.0])
+    work = np.zeros(100)
+    work[:10] = 1.0  # all the work in the bottom tenth
+    e = balanced_edges(work, 0.0, 1.0, 2, 0.05)
+    assert e[1] == pytest.approx(0.05, rel=1e-6)
+    e = balanced_edges(work, 0.0, 1.0, 2, 0.2)  # ... but a strip may not be thinner than 0.2
+    assert e[1] == pytest.approx(0.2, rel=1e-6)
+    work[:] = 0.0
+    work[-3:] = 5.0  # all at the top: three strips squeezed against it, each >= 0.1
+    e = balanced_edges(work, 0.0, 1.0, 3, 0.1)
+    assert np.all(np.diff(e) >= 0.1) and e[0] == 0.0 and e[-1] == 1.0
+    assert e[2] == pytest.approx(0.9, rel=1e-6)
+    assert np.allclose(balanced_edges(np.zeros(50), 0.0, 1.0, 2, 0.1), [0.0, 0.5, 1.0])  # no work: even
+
+
+def test_lees_edwards_shift_is_modulo_the_length():
+    assert LE.le_velocity == 2.0
+    assert LE.le_shift(0.25) == pytest.approx(0.5)
+    assert LE.le_shift(1.3) == pytest.approx(0.6)  # 2.6 mod 1
+
+
+def _grains(pos, vel, n_points=8):
+    pos, vel = np.asarray(pos, float), np.asarray(vel, float)
+    n = len(pos)
+    g = Grains.create(pos, vel, np.full(n, 0.02), np.full(n, 1.5), np.full(n, 3e-4), n_points=n_points, slots=4)
+    th = 2 * np.pi * np.arange(n_points) / n_points
+    g.points[:] = pos[:, None, :] + 0.02 * np.stack([np.cos(th), np.sin(th)], axis=1)[None]
+    return g
+
+
+def test_seam_fold_shifts_position_velocity_and_points():
+    s = Strips(MPI.COMM_SELF, LE, 0.05)
+    g = _grains([[0.7, 1.01], [0.3, -0.02], [1.002, 0.5]], [[0.1, 0.2], [0.0, -0.1], [0.3, 0.0]])
+    offsets = g.points - g.pos[:, None, :]
+    t = 0.15  # dX = 0.3, U = 2
+    s.apply_box(g, t)
+    # the first grain left at the top: one cell down, x - dX, vx - U
+    assert g.pos[0] == pytest.approx([0.4, 0.01])
+    assert g.vel[0] == pytest.approx([-1.9, 0.2])
+    # the second left at the bottom: one cell up, x + dX, vx + U
+    assert g.pos[1] == pytest.approx([0.6, 0.98])
+    assert g.vel[1] == pytest.approx([2.0, -0.1])
+    # the third crossed the x seam only
+    assert g.pos[2] == pytest.approx([0.002, 0.5])
+    assert np.allclose(g.points - g.pos[:, None, :], offsets)  # points followed their grains
+    assert s.counters["le_folds"] == 2 and s.counters["x_folds"] == 1
+    assert s.le_momentum == pytest.approx(1.5 * (-2.0) + 1.5 * 2.0)
+
+
+def test_seam_fold_wraps_x_after_the_shift():
+    s = Strips(MPI.COMM_SELF, LE, 0.05)
+    g = _grains([[0.9, -0.001]], [[0.0, 0.0]])
+    s.apply_box(g, 0.15)  # 0.9 + 0.3 = 1.2 -> 0.2
+    assert g.pos[0] == pytest.approx([0.2, 0.999])
+    assert np.all((g.points[0, :, 0] > 0.17) & (g.points[0, :, 0] < 0.23))
+
+
+def test_one_rank_ring_halo_holds_seam_and_x_images():
+    reach = 0.05
+    s = Strips(MPI.COMM_SELF, LE, reach)
+    # near the bottom (and near x = 1), near the top, in the middle
+    g = _grains([[0.98, 0.01], [0.5, 0.97], [0.5, 0.5]], [[0.1, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    t = 0.15
+    h = s.halo(g, t)
+    images = {(int(i), round(x, 9), round(y, 9)) for i, x, y in zip(h.gid, h.pos[:, 0], h.pos[:, 1])}
+    expected = {
+        (0, round(0.98 + 0.3 - 1.0, 9), 1.01),  # bottom grain seen one cell up, through the seam
+        (1, round(0.5 - 0.3, 9), -0.03),         # top grain seen one cell down
+        (0, round(0.98 - 1.0, 9), 0.01),         # periodic x image of the bottom grain
+    }
+    assert images == expected
+    up = np.flatnonzero((h.gid == 0) & (h.pos[:, 1] > 1.0))[0]
+    assert h.vel[up, 0] == pytest.approx(0.1 + 2.0)  # the velocity jump U of the image above
+    down = np.flatnonzero(h.gid == 1)[0]
+    assert h.vel[down, 0] == pytest.approx(-2.0)
+    assert np.allclose(h.points[up] - h.pos[up], g.points[0] - g.pos[0])
+    assert s.halo_seconds > 0
+
+
+def test_walls_one_rank_halo_is_x_images_only():
+    s = Strips(MPI.COMM_SELF, WALLS, 0.05)
+    g = _grains([[0.01, 0.01], [0.5, 0.97], [0.99, 0.5]], np.zeros((3, 2)))
+    h = s.halo(g, 0.0)
+    assert sorted(zip(h.gid.tolist(), np.round(h.pos[:, 0], 9).tolist())) == [(0, 1.01), (2, -0.01)]
+
+
+def test_halo_rows_are_exact_copies_in_state_layout():
+    g = _grains([[0.3, 0.4], [0.6, 0.7]], [[-0.0, 1e-300], [3.0, -4.0]], n_points=5)
+    g.angle[:], g.spin[:] = [0.1, -0.0], [2.0, 3.0]
+    sel = np.array([1, 0])
+    out = np.empty((2, halo_width(5)))
+    pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points, out, 0, 0.0, 0.0, 0.0, 0.0)
+    ref = g.take(sel)
+    from pdcdem.state import Halo
+    expect = Halo(5, 4, **{f: getattr(ref, f) for f in Halo.FIELDS}).pack()
+    assert out.tobytes() == expect.tobytes()  # same bits, signs of zero included
+    assert np.signbit(out[1, 3]) and np.signbit(out[0, 5])
+    assert HEAD == 9
+
+
+def _launcher():
+    recorded = ROOT / ".venv/pdcdem-mpiexec"
+    if recorded.exists():
+        return recorded.read_text().split()
+    return [shutil.which("mpiexec")] if shutil.which("mpiexec") else None
+
+
+@pytest.mark.skipif(_launcher() is None, reason="no MPI launcher")
+@pytest.mark.parametrize("case", ["raise", "nan", "overlap"])
+def test_failure_on_one_rank_ends_all_ranks(tmp_path, case):
+    """Under mpiexec -n 2, a failure ends every rank promptly with a non-zero exit and a
+    message naming the rank and the cause. raise/nan: an exception or a NaN velocity on rank 1
+    only (PDCDEM_TEST_FAULT; no scene input fails on a single rank); overlap: a real input
+    (soft grains driven together) stopped by the collective guard."""
+    args = ["run", "shear_cell", "--set", "scene.method=dem", "--set", "grains.count=60",
+            "--set", "output.progress=false", "--set", "time.t_end=2.0", "-o", str(tmp_path / "out")]
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", PYTHONPATH=str(ROOT))
+    if case == "overlap":
+        args += ["--set", "contact.k_n=50", "--set", "time.dt=1e-3", "--set", "initial.fluctuation=1.0",
+                 "--set", "guards.max_overlap_fraction=0.05"]
+    else:
+        env["PDCDEM_TEST_FAULT"] = f"1:20:{case}"
+    p = subprocess.run([*_launcher(), "-n", "2", sys.executable, "-m", "pdcdem", *args], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=180)
+    err = p.stderr
+    assert p.returncode != 0, p.stdout + err
+    if case == "raise":
+        assert "pdcdem (rank 1/2): unexpected failure" in err, err
+        assert "RuntimeError: PDCDEM_TEST_FAULT: fault injected at step 20" in err, err
+        return
+    assert p.returncode == 3, err
+    for rank in (0, 1):  # the collective guard stops every rank with the same message
+        assert f"pdcdem (rank {rank}/2): stopped:" in err, err
+    if case == "nan":
+        assert "step 20 " in err and "non-finite position, velocity or force on grain" in err, err
+        assert "(rank 1)" in err, err
+    else:
+        assert "overlaps by" in err and "guards.max_overlap_fraction" in err, err
+        assert "(rank " in err.split("overlaps by")[0], err

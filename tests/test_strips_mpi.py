@@ -1,0 +1,180 @@
+"""Strip decomposition on 2 ranks (SPEC sections 5 and 8): the same trajectories as 1 rank to
+the bit while grains cross the strip edge, the periodic x seam and the Lees-Edwards seam; no
+grain lost or duplicated; momentum balance; the Lees-Edwards shear profile; load balance.
+
+Run: mpiexec -n 2 python -m pytest tests/test_strips_mpi.py -m mpi --with-mpi
+"""
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from pdcdem import scene as scn
+from pdcdem.parallel.strips import DecompositionError
+from pdcdem.simulation import Simulation
+
+WORLD = MPI.COMM_WORLD
+# A small dense cell with random velocities, so that in 2000 steps grains really cross the
+# strip edge (y = 0.3), the x seam and, with Lees-Edwards, the y seam.
+SMALL = dict(grains__count=120, domain__length_x=0.6, domain__length_y=0.6, initial__fluctuation=0.3,
+             output__progress=False)
+STATE = ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n", "h_partner", "h_point", "h_xi")
+
+
+def scene(name, method, **keys):
+    return scn.load(name).with_values(scene__method=method, **{**SMALL, **keys})
+
+
+class GidCheck:
+    """After every step: the global ids of all ranks' grains are exactly 0..N-1, once each."""
+
+    def __init__(self):
+        self.bad_steps = []
+
+    def start(self, sim):
+        self.n = int(sim.strips.sum([len(sim.grains)])[0])
+        self.after_step(sim)
+
+    def after_step(self, sim):
+        ids = sim.strips.gather_rows(sim.grains.gid.astype(float))
+        if ids is not None and not np.array_equal(np.sort(ids), np.arange(self.n)):
+            self.bad_steps.append(sim.step_count)
+
+    def finish(self, sim):
+        pass
+
+
+def crossings(sim):
+    c = sim.strips.counters
+    return dict(zip(("migrated", "x_folds", "le_folds", "balances"),
+                    sim.strips.sum([c["migrated"], c["x_folds"], c["le_folds"], c["balances"]]).astype(int)))
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("name,method,balance", [
+    ("shear_cell", "dem", 0), ("shear_cell", "dcdem", 25),
+    ("lees_edwards_shear", "dem", 25), ("lees_edwards_shear", "dcdem", 0)])
+def test_one_and_two_ranks_give_the_same_bits(name, method, balance):
+    s = scene(name, method, parallel__balance_every=balance)
+    fields = STATE + (("points",) if method == "dcdem" else ())
+    sim = Simulation(s, WORLD)
+    check = GidCheck()
+    sim.add_recorder(check)
+    ref = Simulation(s, MPI.COMM_SELF) if WORLD.rank == 0 else None
+    for _ in range(4):  # 4 x 500 steps, compared after each part
+        sim.run(500)
+        got = sim.global_rows(fields)
+        if ref is not None:
+            ref.run(500)
+            want = ref.global_rows(fields)
+            for f in fields:
+                np.testing.assert_array_equal(got[f], want[f], err_msg=f"{f} at step {sim.step_count}")
+    assert WORLD.bcast(check.bad_steps if WORLD.rank == 0 else None) == []
+    n = crossings(sim)
+    # grains really crossed every seam the scene has, and the edges really moved
+    assert n["migrated"] >= 10 and n["x_folds"] >= 5, n
+    if name == "lees_edwards_shear":
+        assert n["le_folds"] >= 2, n
+    if balance:
+        assert n["balances"] >= 1 and not np.array_equal(sim.strips.edges, [0.0, 0.3, 0.6])
+    assert np.array_equal(WORLD.allgather(sim.strips.edges)[0], sim.strips.edges)  # same edges everywhere
+
+
+@pytest.mark.mpi(min_size=2)
+def test_wall_forces_balance_the_momentum_change_dem():
+    """Velocity Verlet: p_{k+1} - p_k = dt/2 (W_k + W_{k+1}) with W the wall forces on the
+    grains, because DEM pair forces cancel to the bit; summed over 2000 steps on 2 ranks."""
+    sim = Simulation(scene("shear_cell", "dem", parallel__balance_every=50), WORLD)
+    p0 = sim.momentum()[:2]
+    w_prev = -sim.strips.sum(sim.wall_force.sum(axis=0))
+    impulse, scale = np.zeros(2), np.zeros(2)
+    for _ in range(2000):
+        sim.run(1)
+        w = -sim.strips.sum(sim.wall_force.sum(axis=0))
+        impulse += 0.5 * sim.dt * (w_prev + w)
+        scale += 0.5 * sim.dt * (np.abs(w_prev) + np.abs(w))
+        w_prev = w
+    dp = sim.momentum()[:2] - p0
+    print("momentum change", dp, "wall impulse", impulse, "impulse magnitude", scale)
+    assert np.all(scale > 1.0)  # the walls did push, in x and in y
+    assert np.all(np.abs(dp - impulse) <= 1e-12 * scale), (dp, impulse)
+    assert crossings(sim)["migrated"] > 0
+
+
+@pytest.mark.mpi(min_size=2)
+def test_lees_edwards_momentum_is_conserved_dem():
+    """Without walls DEM conserves momentum; a grain folded across the Lees-Edwards seam
+    changes vx by -+gamma L_y, which the strips tally (le_momentum)."""
+    sim = Simulation(scene("lees_edwards_shear", "dem", domain__shear_rate=2.0), WORLD)
+    p0 = sim.momentum()
+    sim.run(2000)
+    p = sim.momentum()
+    jump = sim.strips.sum([sim.strips.le_momentum])[0]
+    n = crossings(sim)
+    assert n["le_folds"] >= 2 and jump != 0.0, n
+    mass_speed = sim.strips.sum([np.sum(sim.grains.mass * np.abs(sim.grains.vel).sum(axis=1))])[0]
+    np.testing.assert_allclose([p[0] - p0[0] - jump, p[1] - p0[1]], 0.0, atol=1e-12 * mass_speed)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_lees_edwards_shear_profile_is_linear_at_the_imposed_rate():
+    """Started at rest, DEM grains driven by the Lees-Edwards boundaries alone develop the
+    linear mean stream-wise velocity profile of slope gamma_dot (within 5%), on 2 ranks.
+    A 0.4 m cell of 54 grains at gamma_dot = 5 /s: the profile forms in about 4 s."""
+    gamma, height = 5.0, 0.4
+    s = scene("lees_edwards_shear", "dem", grains__count=54, domain__length_x=height, domain__length_y=height,
+              domain__shear_rate=gamma, initial__velocity="rest", parallel__balance_every=200)
+    sim = Simulation(s, WORLD)
+    sim.run(int(4.0 / sim.dt))
+    ys, vs = [], []
+    for _ in range(int(6.0 / sim.dt) // 50):  # then sample every 50 steps for 6 s
+        sim.run(50)
+        rows = sim.global_rows(("gid", "pos", "vel"))
+        if rows is not None:
+            ys.append(rows["pos"][:, 1])
+            vs.append(rows["vel"][:, 0])
+    if WORLD.rank == 0:
+        y, v = np.concatenate(ys), np.concatenate(vs)
+        slope, offset = np.polyfit(y, v, 1)
+        bins = np.linspace(0.0, height, 5)
+        k = np.digitize(y, bins) - 1
+        centre = 0.5 * (bins[1:] + bins[:-1])
+        mean = np.array([v[k == b].mean() for b in range(4)])
+        result = (slope, float(np.max(np.abs(mean - (slope * centre + offset)))))
+    else:
+        result = None
+    slope, deviation = WORLD.bcast(result)
+    print(f"slope {slope:.4g} 1/s (imposed {gamma}), largest binned deviation from the line {deviation:.3g} m/s")
+    assert slope == pytest.approx(gamma, rel=0.05)
+    assert deviation < 0.05 * gamma * height  # the binned means lie on the line: within 5% of U
+
+
+@pytest.mark.mpi(min_size=2)
+def test_strips_narrower_than_the_interaction_range_are_refused():
+    s = scene("lees_edwards_shear", "dem", grains__count=10, domain__length_y=0.07)
+    with pytest.raises(DecompositionError, match="less than the interaction range"):
+        Simulation(s, WORLD)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_balance_moves_edges_to_even_the_work():
+    """All the work in the bottom fifth: the edge moves there, the same on every rank, and
+    never closer to a boundary than the interaction range."""
+    if WORLD.size != 2:
+        pytest.skip("edge positions worked out for 2 strips")
+    s = scene("shear_cell", "dem")
+    sim = Simulation(s, WORLD)
+    strips = sim.strips
+    rng = np.random.default_rng(WORLD.rank)
+    y = rng.uniform(0.0, 0.12, 500)
+    assert strips.balance(y, np.ones_like(y))
+    edge = strips.edges[1]
+    assert edge == pytest.approx(0.06, abs=0.01)
+    assert edge >= strips.reach
+    assert np.array_equal(np.array(WORLD.allgather(strips.edges)), np.tile(strips.edges, (WORLD.size, 1)))
+    # work only in the top 1%: the top strip is squeezed to the interaction range, no less
+    strips.balance(np.full(100, 0.599), np.ones(100))
+    assert strips.edges[-2] == pytest.approx(0.6 - strips.reach, rel=1e-6)
+    # the grains then migrate to their new owners without loss
+    sim.run(1)
+    assert int(strips.sum([len(sim.grains)])[0]) == 120
+    assert np.all(strips.owner(sim.grains.pos[:, 1]) == strips.rank)
