@@ -1,7 +1,8 @@
 """pdcdem command line.
 
     python -m pdcdem                          run the default scene (short shear cell)
-    python -m pdcdem run SCENE [--set k=v]... [-o OUT]
+    python -m pdcdem run SCENE [--set k=v]... [-o OUT] [--restart OUT/SCENE.checkpoint.h5]
+    python -m pdcdem plot OUT/SCENE.h5 [--movie]
     python -m pdcdem scenes [--keys [--markdown]]
     python -m pdcdem info
 
@@ -14,6 +15,7 @@ import sys
 import time
 import traceback
 from pathlib import Path
+from types import SimpleNamespace
 
 DEFAULT_SCENE = "demo"
 
@@ -27,6 +29,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene key, e.g. --set contact.k_n=1e6 (repeatable)")
     run.add_argument("-o", "--out", type=Path, default=None, help="output folder (default out/SCENE)")
+    run.add_argument("--restart", type=Path, default=None, metavar="FILE",
+                     help="continue from a checkpoint (OUT/SCENE.checkpoint.h5), appending to its snapshot file")
+    plot = sub.add_parser("plot", help="PNG figures (snapshot, profiles, impact forces) of an output file")
+    plot.add_argument("file", type=Path, help="an output file, e.g. out/shear_cell/shear_cell.h5")
+    plot.add_argument("-o", "--out", type=Path, default=None, help="folder for the figures (default: the file's)")
+    plot.add_argument("--movie", action="store_true", help="also an animation of the snapshots (GIF; MP4 with ffmpeg)")
     scenes = sub.add_parser("scenes", help="list the built-in scenes, or every scene key")
     scenes.add_argument("--keys", action="store_true", help="list every scene key with unit, default, meaning")
     scenes.add_argument("--markdown", action="store_true", help="with --keys: as the docs/scene-keys.md page")
@@ -34,35 +42,93 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
-def cmd_run(args, comm) -> int:
+def prepare_run(args, comm) -> SimpleNamespace:
+    """The simulation and its recorders, as the scene declares them; with --restart, the
+    state, the recorders and the output file continue from the checkpoint."""
     from . import scene as scn
-    from .analysis.impact import ImpactRecorder
+    from .io.checkpoint import Checkpoints, read_checkpoint
     from .io.h5md import Output, Snapshots
     from .simulation import Simulation
 
     s = scn.load(args.scene, args.overrides)
     sim = Simulation(s, comm)
-    out_dir = args.out or Path("out") / s["scene.name"]
-    output = Output(out_dir / f"{s['scene.name']}.h5", sim)
-    sim.add_recorder(Snapshots(output, s["output.snapshot_every"]))
+    ckpt = None
+    if getattr(args, "restart", None):
+        if args.out is not None:
+            raise scn.SceneError("--restart continues the output next to the checkpoint: leave out -o")
+        ckpt = read_checkpoint(args.restart, s, sim.dt)
+        sim.restore(ckpt)
+        path = ckpt.path.parent / ckpt.snapshot_file
+    else:
+        path = (args.out or Path("out") / s["scene.name"]) / f"{s['scene.name']}.h5"
+    output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step)
+    snapshots = Snapshots(output, s["output.snapshot_every"])
+    sim.add_recorder(snapshots)
     impact = None
+    if s["output.profiles"]:
+        from .analysis.profiles import Profiles
+        profiles = Profiles(sim, output)
+        if ckpt is not None and "profiles" in ckpt.recorders:
+            profiles.restore(ckpt.recorders["profiles"])
+        sim.add_recorder(profiles)
     if s["output.impact"]:
+        from .analysis.impact import ImpactRecorder
         impact = ImpactRecorder(s["output.surface_force_time"])
         sim.add_recorder(impact)
+    checkpoints = Checkpoints(output, snapshots)  # last: it saves the other recorders' state
+    sim.add_recorder(checkpoints)
+    return SimpleNamespace(sim=sim, output=output, impact=impact, checkpoints=checkpoints, restart=ckpt)
+
+
+def finish_run(run):
+    """Collective: the rank-0 results that go in the file after the run."""
+    impact = run.impact
+    if impact is not None:
+        summary = impact.summary  # rank 0 only
+        run.output.observable("impact", impact.traces() if summary is not None else None, summary)
+        run.output.observable("surface_force", impact.surface)
+        for k, v in (summary or {}).items():
+            run.sim.log(f"  {k:28s} {v:.6g}")
+
+
+def cmd_run(args, comm) -> int:
+    import signal
+    import threading
+
+    run = prepare_run(args, comm)
+    sim, s = run.sim, run.sim.scene
+    start = f" from step {sim.step_count} ({run.restart.path})" if run.restart else ""
     sim.log(f"{s['scene.name']}: {s['scene.method']}, {sim.strips.size} rank(s), dt = {sim.dt:.4g} s "
-            f"(t_c/{sim.t_contact / sim.dt:.0f}), {sim.n_steps} steps to t = {s['time.t_end']:g} s")
+            f"(t_c/{sim.t_contact / sim.dt:.0f}), {sim.n_steps} steps to t = {s['time.t_end']:g} s{start}")
+    # SIGTERM (a scheduler's time limit): every rank stops at the same step, writes a final
+    # snapshot and checkpoint, and exits 0
+    main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, lambda *_: sim.request_stop()) if main_thread else None
     t0 = time.perf_counter()
-    sim.run()
+    first = sim.step_count
+    try:
+        sim.run()
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGTERM, previous)
     wall = time.perf_counter() - t0
+    finish_run(run)
     n_grains = int(sim.strips.sum([len(sim.grains)])[0])
-    if impact is not None and impact.summary is not None:
-        output.observable("impact", impact.traces(), impact.summary)
-        if impact.surface is not None:
-            output.observable("surface_force", impact.surface)
-        for k, v in impact.summary.items():
-            sim.log(f"  {k:28s} {v:.6g}")
-    sim.log(f"done: {sim.step_count} steps in {wall:.2f} s ({n_grains * sim.step_count / wall:.3g} grain-steps/s); "
-            f"output {output.path}")
+    steps = sim.step_count - first
+    sim.log(f"done: {steps} steps in {wall:.2f} s ({n_grains * steps / max(wall, 1e-9):.3g} grain-steps/s; "
+            f"snapshots {run.output.seconds:.2f} s, checkpoints {run.checkpoints.seconds:.2f} s); "
+            f"output {run.output.path}")
+    if sim.stop_requested:
+        sim.log(f"stopped on request (SIGTERM) at step {sim.step_count} (t = {sim.t:.6g} s): final snapshot "
+                f"and checkpoint written; continue with: python -m pdcdem run {args.scene} "
+                f"--restart {run.checkpoints.path}")
+    return 0
+
+
+def cmd_plot(args) -> int:
+    from .plot import plot_file
+    for path in plot_file(args.file, out_dir=args.out, movie=args.movie):
+        print(f"wrote {path}")
     return 0
 
 
@@ -105,8 +171,16 @@ def main(argv=None) -> int:
         return cmd_scenes(args)
     if args.command == "info":
         return cmd_info()
+    if args.command == "plot":
+        try:
+            return cmd_plot(args)
+        except (OSError, KeyError, ValueError) as e:
+            print(f"pdcdem plot: error: {e}", file=sys.stderr, flush=True)
+            return 2
 
     from mpi4py import MPI
+    from .io.checkpoint import CheckpointError
+    from .io.h5md import OutputError
     from .parallel.strips import DecompositionError
     from .scene import SceneError
     from .simulation import SimulationError
@@ -115,8 +189,8 @@ def main(argv=None) -> int:
     prefix = f"pdcdem (rank {comm.Get_rank()}/{comm.Get_size()})" if comm.Get_size() > 1 else "pdcdem"
     try:
         return cmd_run(args, comm)
-    except (SceneError, DecompositionError) as e:
-        # every rank reads the same scene, so every rank refuses it the same way: no hang
+    except (SceneError, DecompositionError, CheckpointError, OutputError) as e:
+        # every rank reads the same scene (and checkpoint), so every rank refuses it the same way: no hang
         print(f"{prefix}: error: {e}", file=sys.stderr, flush=True)
         return 2
     except SimulationError as e:  # raised on all ranks together by the collective guard

@@ -81,6 +81,9 @@ class Simulation:
         self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo"), 0.0)
         self.warned_lost_centre = False
         self.recorders = []
+        # stop_signal: set on this rank (SIGTERM); stop_requested: the collective verdict of
+        # the per-step guard, the same on every rank at the same step
+        self.stop_signal = self.stop_requested = False
         fault = os.environ.get(TEST_FAULT, "").split(":")
         self._fault = (int(fault[1]), fault[2]) if len(fault) == 3 and int(fault[0]) == self.strips.rank else None
         self._place_points()
@@ -263,7 +266,8 @@ class Simulation:
         g = self.grains
         finite = bool(np.isfinite(g.force.sum() + g.torque.sum() + g.pos.sum() + g.vel.sum()))
         flags = self.strips.max([stats[ST_MAX_OVERLAP], stats[ST_OVERFLOW], 0.0 if finite else 1.0,
-                                 stats[ST_MAX_POINTS], stats[ST_LOST_CENTRE]])
+                                 stats[ST_MAX_POINTS], stats[ST_LOST_CENTRE], float(self.stop_signal)])
+        self.stop_requested = bool(flags[5])
         self.stats = self.strips.sum(stats)
         self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[0], flags[3]
         where = f"step {self.step_count} (t = {self.t:.6g} s)"
@@ -298,6 +302,25 @@ class Simulation:
                 return f"{int(gid)} (rank {rank})"
         return "(not found)"
 
+    def request_stop(self):
+        """Ask for a clean stop (safe in a signal handler): the guard of the next step tells
+        every rank, which then finish the step and their recorders (final snapshot, checkpoint)."""
+        self.stop_signal = True
+
+    def restore(self, checkpoint):
+        """Continue from a checkpoint (io.checkpoint): this strip's grains with the forces and
+        tangential springs saved, and the step count. Forces are not recomputed, so the next
+        step is bit for bit the one the uninterrupted run takes. Rigid surface points are
+        rebuilt from position and angle; wall_force reads zero until the next step."""
+        y = checkpoint.grains["pos"][:, 1]
+        mine = np.flatnonzero(self.strips.owner(y) == self.strips.rank)
+        self.grains = checkpoint.rows_for(mine, self.n_points, self.slots)
+        self.step_count = checkpoint.step
+        self.t = self.step_count * self.dt
+        self.wall_force[:] = 0.0
+        self._place_points()
+        self.halo = self.strips.halo(self.grains, self.t)
+
     # ---- running
     def log(self, text):
         if self.strips.rank == 0:
@@ -314,6 +337,8 @@ class Simulation:
         try:
             for k in range(n_steps):
                 self.step()
+                if self.stop_requested:  # the same step on every rank: recorders finish collectively
+                    break
                 if bar is not None and (k % 50 == 49 or k == n_steps - 1):
                     bar.update(k + 1 - bar.n)
                     bar.set_postfix_str(f"t={self.t:.4g}s contacts={int(self.stats[ST_CONTACTS])}", refresh=False)
@@ -327,7 +352,8 @@ class Simulation:
     def global_rows(self, fields=("gid", "pos", "vel", "angle", "spin", "radius")) -> dict | None:
         """All grains' fields on rank 0, ordered by global id (None elsewhere)."""
         g = self.grains
-        cols = [getattr(g, f).reshape(len(g), -1).astype(float) for f in fields]
+        # explicit widths: reshape(0, -1) fails for a rank without grains
+        cols = [getattr(g, f).reshape(len(g), int(np.prod(getattr(g, f).shape[1:]))).astype(float) for f in fields]
         rows = self.strips.gather_rows(np.hstack(cols) if len(g) else np.zeros((0, sum(c.shape[1] for c in cols))))
         if rows is None:
             return None
