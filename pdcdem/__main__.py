@@ -91,28 +91,46 @@ def finish_run(run):
             run.sim.log(f"  {k:28s} {v:.6g}")
 
 
-def cmd_run(args, comm) -> int:
+# SIGTERM (a scheduler's time limit): every rank stops after the same step, writes a final
+# snapshot and checkpoint, and exits 0. Caught from the start of `main`, before MPI and the
+# run are set up: a SIGTERM that comes while the run is being built stops it after one step.
+_TERM = SimpleNamespace(seen=False, sim=None, previous=None)
+
+
+def _on_term(*_):
+    _TERM.seen = True
+    if _TERM.sim is not None:
+        _TERM.sim.request_stop()
+
+
+def _catch_term(on: bool):
     import signal
     import threading
+    if threading.current_thread() is threading.main_thread():  # (signal.signal's rule)
+        if on:
+            _TERM.previous = signal.signal(signal.SIGTERM, _on_term)
+        elif _TERM.previous is not None:
+            signal.signal(signal.SIGTERM, _TERM.previous)
+    _TERM.seen, _TERM.sim = False, None
 
-    run = prepare_run(args, comm)
-    sim, s = run.sim, run.sim.scene
-    start = f" from step {sim.step_count} ({run.restart.path})" if run.restart else ""
-    sim.log(f"{s['scene.name']}: {s['scene.method']}, {sim.strips.size} rank(s), dt = {sim.dt:.4g} s "
-            f"(t_c/{sim.t_contact / sim.dt:.0f}), {sim.n_steps} steps to t = {s['time.t_end']:g} s{start}")
-    # SIGTERM (a scheduler's time limit): every rank stops at the same step, writes a final
-    # snapshot and checkpoint, and exits 0
-    main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, lambda *_: sim.request_stop()) if main_thread else None
-    t0 = time.perf_counter()
-    first = sim.step_count
+
+def cmd_run(args, comm) -> int:
     try:
+        run = prepare_run(args, comm)
+        sim, s = run.sim, run.sim.scene
+        _TERM.sim = sim
+        if _TERM.seen:
+            sim.request_stop()
+        start = f" from step {sim.step_count} ({run.restart.path})" if run.restart else ""
+        sim.log(f"{s['scene.name']}: {s['scene.method']}, {sim.strips.size} rank(s), dt = {sim.dt:.4g} s "
+                f"(t_c/{sim.t_contact / sim.dt:.0f}), {sim.n_steps} steps to t = {s['time.t_end']:g} s{start}")
+        t0 = time.perf_counter()
+        first = sim.step_count
         sim.run()
+        wall = time.perf_counter() - t0
+        finish_run(run)
     finally:
-        if main_thread:
-            signal.signal(signal.SIGTERM, previous)
-    wall = time.perf_counter() - t0
-    finish_run(run)
+        _catch_term(False)
     n_grains = int(sim.strips.sum([len(sim.grains)])[0])
     steps = sim.step_count - first
     sim.log(f"done: {steps} steps in {wall:.2f} s ({n_grains * steps / max(wall, 1e-9):.3g} grain-steps/s; "
@@ -178,6 +196,7 @@ def main(argv=None) -> int:
             print(f"pdcdem plot: error: {e}", file=sys.stderr, flush=True)
             return 2
 
+    _catch_term(True)
     from mpi4py import MPI
     from .io.checkpoint import CheckpointError
     from .io.h5md import OutputError
