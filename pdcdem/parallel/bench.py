@@ -39,7 +39,7 @@ def main(argv=None):
     wall = time.perf_counter() - t0
     halo, migrate = strips.halo_seconds - halo0, strips.migrate_seconds - migrate0
     n = int(strips.sum([len(sim.grains)])[0])
-    worst = comm.allreduce(np.array([halo, migrate, wall]), op=MPI.MAX)
+    worst = strips.max([halo, migrate, wall])
     if comm.rank == 0:
         name = f"{s['scene.name']} {s['scene.method']}" + (f" Np={s['dcdem.points']}" if s.is_dcdem else "")
         print(f"{name}: {n} grains, {comm.size} rank(s), {args.steps} steps in {wall:.3f} s: "
