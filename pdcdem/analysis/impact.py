@@ -19,6 +19,7 @@ class ImpactRecorder:
         self.surface_force_time = surface_force_time
         self.rows = []
         self.surface = None
+        self.surface_taken = False  # the same on every rank: _surface gathers collectively
         self.summary = None
 
     def start(self, sim):
@@ -26,7 +27,8 @@ class ImpactRecorder:
 
     def after_step(self, sim):
         self._record(sim)
-        if self.surface is None and sim.t >= self.surface_force_time and sim.dcdem:
+        if not self.surface_taken and sim.t >= self.surface_force_time and sim.dcdem:
+            self.surface_taken = True
             self._surface(sim)
 
     def _record(self, sim):
@@ -41,13 +43,15 @@ class ImpactRecorder:
     def _surface(self, sim):
         """F_A^i and alpha_A^i along the surface of each grain at surface_force_time (Fig. 7-8)."""
         g = sim.grains
-        n_p = sim.n_points
-        theta = g.angle[:, None] + 2 * np.pi * np.arange(n_p)[None, :] / n_p
-        normal = np.stack([np.cos(theta), np.sin(theta)], -1)
-        fn = -np.sum(sim.point_force * normal, -1)
-        ft = sim.point_force[..., 1] * normal[..., 0] - sim.point_force[..., 0] * normal[..., 1]
-        cols = np.c_[np.repeat(g.gid, n_p), theta.ravel(), fn.ravel(), ft.ravel(), sim.point_alpha.ravel()]
-        rows = sim.strips.gather_rows(cols if len(g) else np.zeros((0, 5)))
+        cols = np.zeros((0, 5))
+        if len(g):
+            n_p = sim.n_points
+            theta = g.angle[:, None] + 2 * np.pi * np.arange(n_p)[None, :] / n_p
+            normal = np.stack([np.cos(theta), np.sin(theta)], -1)
+            fn = -np.sum(sim.point_force * normal, -1)
+            ft = sim.point_force[..., 1] * normal[..., 0] - sim.point_force[..., 0] * normal[..., 1]
+            cols = np.c_[np.repeat(g.gid, n_p), theta.ravel(), fn.ravel(), ft.ravel(), sim.point_alpha.ravel()]
+        rows = sim.strips.gather_rows(cols)
         if rows is not None:
             self.surface = {"time": sim.t, "gid": rows[:, 0].astype(int), "angle": rows[:, 1],
                             "normal_force": rows[:, 2], "tangential_force": rows[:, 3], "alpha": rows[:, 4]}
