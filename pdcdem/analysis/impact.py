@@ -53,6 +53,7 @@ class ImpactRecorder:
             cols = np.c_[np.repeat(g.gid, n_p), theta.ravel(), fn.ravel(), ft.ravel(), sim.point_alpha.ravel()]
         rows = sim.strips.gather_rows(cols)
         if rows is not None:
+            rows = rows[np.argsort(rows[:, 0], kind="stable")]  # by grain id, points in order
             self.surface = {"time": sim.t, "gid": rows[:, 0].astype(int), "angle": rows[:, 1],
                             "normal_force": rows[:, 2], "tangential_force": rows[:, 3], "alpha": rows[:, 4]}
 
