@@ -5,6 +5,7 @@
     python -m pdcdem plot OUT/SCENE.h5 [--movie]
     python -m pdcdem scenes [--keys [--markdown]]
     python -m pdcdem info
+    python -m pdcdem study {paper,...} [ARGS]    e.g. study paper --quick -> docs/paper/
 
 SCENE is a built-in scene name or a .toml file. Under MPI: mpirun -n 2 python -m pdcdem ...
 """
@@ -39,6 +40,8 @@ def _parser() -> argparse.ArgumentParser:
     scenes.add_argument("--keys", action="store_true", help="list every scene key with unit, default, meaning")
     scenes.add_argument("--markdown", action="store_true", help="with --keys: as the docs/scene-keys.md page")
     sub.add_parser("info", help="versions, MPI library, parallel HDF5, numba cache")
+    from .studies import add_parsers
+    add_parsers(sub.add_parser("study", help="a study: its runs and a generated report, e.g. study paper --quick"))
     return p
 
 
@@ -189,6 +192,9 @@ def main(argv=None) -> int:
         return cmd_scenes(args)
     if args.command == "info":
         return cmd_info()
+    if args.command == "study":  # one process: a study launches its own (multi-rank) runs
+        from .studies import run_study
+        return run_study(args)
     if args.command == "plot":
         try:
             return cmd_plot(args)
