@@ -119,14 +119,17 @@ def test_lees_edwards_momentum_is_conserved_dem():
 def test_lees_edwards_shear_profile_is_linear_at_the_imposed_rate():
     """Started at rest, DEM grains driven by the Lees-Edwards boundaries alone develop the
     linear mean stream-wise velocity profile of slope gamma_dot (within 5%), on 2 ranks.
-    A 0.4 m cell of 54 grains at gamma_dot = 5 /s: the profile forms in about 4 s."""
+    A cell 0.4 m high (10 diameters; long in x for more grains to average over) at
+    gamma_dot = 5 /s: the profile forms in about 4 s. 10 steps per collision keep the run
+    short; the profile is a momentum balance, not a contact-resolution result."""
     gamma, height = 5.0, 0.4
-    s = scene("lees_edwards_shear", "dem", grains__count=54, domain__length_x=height, domain__length_y=height,
-              domain__shear_rate=gamma, initial__velocity="rest", parallel__balance_every=200)
+    s = scene("lees_edwards_shear", "dem", grains__count=162, domain__length_x=1.2, domain__length_y=height,
+              domain__shear_rate=gamma, initial__velocity="rest", time__steps_per_collision=10.0,
+              parallel__balance_every=200)
     sim = Simulation(s, WORLD)
     sim.run(int(4.0 / sim.dt))
     ys, vs = [], []
-    for _ in range(int(6.0 / sim.dt) // 50):  # then sample every 50 steps for 6 s
+    for _ in range(int(3.0 / sim.dt) // 50):  # then sample every 50 steps for 3 s
         sim.run(50)
         rows = sim.global_rows(("gid", "pos", "vel"))
         if rows is not None:
