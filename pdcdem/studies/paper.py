@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
-import math
 import os
 import platform
 import subprocess
@@ -107,16 +106,12 @@ def shear_runs(plan: Plan) -> list[Run]:
 
 
 # -------------------------------------------------------------------------------- analysis
-def _grain_points(surface, gid):
-    """Contacting points (alpha > 0) of one grain in a saved surface, by angle in [0, 2 pi)."""
-    on = (surface["gid"] == gid) & (surface["alpha"] > 0)
+def _grain2_points(surface):
+    """Contacting points (alpha > 0) of grain 2 (gid 1) in a saved surface, by angle in [0, 2 pi)."""
+    on = (surface["gid"] == 1) & (surface["alpha"] > 0)
     angle = np.mod(surface["angle"][on], 2 * np.pi)
     order = np.argsort(angle)
     return {k: surface[k][on][order] for k in ("normal_force", "tangential_force", "alpha")} | {"angle": angle[order]}
-
-
-def _grain2_points(surface):
-    return _grain_points(surface, 1)
 
 
 def dem_contact_arc(trace, k, r1, r2):
@@ -168,8 +163,8 @@ def stick_phase(tr, mu):
 
 
 def sliding_ratio(tr) -> float:
-    """|F_t|/F_n when F_n first reaches half its peak: in the initial sliding phase this is
-    mu for DEM."""
+    """|F_t|/F_n when F_n first reaches half its peak (in the oblique impact DEM still slides
+    there, so this is mu)."""
     fn = tr["normal_force"]
     k = int(np.flatnonzero(fn >= 0.5 * fn.max())[0])
     return float(abs(tr["tangential_force"][k]) / fn[k])
@@ -247,7 +242,7 @@ def analyse_soft(runs, suffix="") -> dict:
     r1, r2 = dc["scene"]["initial"]["radii"]
     i_dc, i_dem = int(np.argmax(dc["trace"]["overlap"])), int(np.argmax(dem["trace"]["overlap"]))
     same_grid = len(fn_d) == len(fn_c) and np.allclose(dem["trace"]["time"], dc["trace"]["time"])
-    out = {"dem": sd, "dcdem": sc, "points": n_p, "case": impact_case(dc, dem),
+    out = {"dem": sd, "dcdem": sc, "points": n_p, "case": impact_case(dc, dem), "dem_sliding_ratio": sliding_ratio(dem["trace"]),
            "peak_fn_difference": sc["peak_normal_force"] / sd["peak_normal_force"] - 1.0,
            "peak_ft_difference": sc["peak_tangential_force"] / sd["peak_tangential_force"] - 1.0,
            "max_fn_gap": float(np.max(np.abs(fn_c - fn_d)) / sd["peak_normal_force"]) if same_grid else float("nan"),
@@ -359,8 +354,10 @@ def claims(ob, nm, soft, sh, var) -> list[dict]:
     p30, p150 = c30["at_peak"], c150["at_peak"]
     why30 = ""
     if c30["max_points"] != 2:
-        why30 = (f"{p30['positive_overlap']} points at maximum overlap, as the paper says; a {c30['max_points']}"
-                 f"{'rd' if c30['max_points'] == 3 else 'th'} point has a positive overlap for "
+        n_out = sum(g > 0 for g in p30["gaps"])
+        why30 = (f"{p30['positive_overlap']} points at maximum overlap, as the paper says"
+                 + (f", but {n_out} of them lies outside grain 1 (see the Np = 30 row below)" if n_out else "")
+                 + f"; {c30['max_points']} points have a positive overlap during "
                  f"{1e3 * c30['time_at_max_points']:.2f} of the {1e3 * c30['contact_time']:.2f} ms of contact")
     out30 = [f"{g * 1e3:+.2f}" for g in p30["gaps"]]
     row("Oblique impact, Np = 30: points of grain 2 in contact", "2",
@@ -370,11 +367,12 @@ def claims(ob, nm, soft, sh, var) -> list[dict]:
         "max count of points with a positive overlap = 2", why30, f"max {ob_v['cases'][30]['max_points']}")
     why150 = ""
     if c150["max_points"] > 7:
-        w_out = [w for w, g in zip(p150["weights"], p150["gaps"]) if g > 0]
+        out = [(w, g) for w, g in zip(p150["weights"], p150["gaps"]) if g > 0]
         why150 = (f"{p150['geometric']} points lie inside grain 1 at maximum overlap "
                   f"({1e3 * c150['summary']['peak_overlap']:.2f} mm; the impact speed is SPEC's, the paper gives "
-                  f"none); the others have a positive overlap from a partner point offset along the surface "
-                  f"(weight {', '.join(f'{w:.1e}' for w in w_out) or '-'} of the largest)")
+                  "none)" + (f"; {len(out)} more {'lies' if len(out) == 1 else 'lie'} outside it (" + ", ".join(f"{1e3 * g:.2f} mm, weight {w:.1e} of "
+                                                                         "the largest" for w, g in out)
+                             + ") and count through a partner point offset along the surface" if out else ""))
     row("Oblique impact, Np = 150: at most 7 points in contact", "<= 7",
         f"max {c150['max_points']}; at max overlap {p150['positive_overlap']} (participation "
         f"{p150['participation']:.2f}, inside grain 1: {p150['geometric']})", c150["max_points"],
@@ -382,7 +380,6 @@ def claims(ob, nm, soft, sh, var) -> list[dict]:
         f"max {ob_v['cases'][150]['max_points']}")
     # -- oblique impact: Fig. 9
     st = ob["dem_stick"]
-    scale = 1e4 / st["fn_start"] if st else float("nan")
     v_n = ob["dem_speed"]
     agree = bool(st) and abs(st["fn_start"] / 1e4 - 1) < 0.15 and abs(st["fn_end"] / 6e3 - 1) < 0.15
     row("Oblique impact (Fig. 9): sliding stops at F_n ~ 10 kN, F_t ~ -1 kN; resumes at F_n ~ 6 kN",
@@ -390,16 +387,18 @@ def claims(ob, nm, soft, sh, var) -> list[dict]:
                                 f"{st['fn_end'] / 1e3:.2f} kN") if st else "no stick phase",
         st["fn_start"] if st else float("nan"), agree, "both forces within 15%",
         "" if agree or not st else
-        f"the three phases are there, at {1 / scale:.2f} of the paper's forces: with a linear spring and Coulomb "
-        f"friction the force history scales with the approach speed, so the paper's impact was about {scale:.2f} "
-        f"times faster than SPEC's {v_n:g} m/s (the paper gives no speed); the overlap, and the points in contact, "
-        "would grow by the same factor, which sits badly with 'at most 7 points'")
+        f"the three phases are there, with the transitions at {st['fn_start'] / 1e4:.2f} and {st['fn_end'] / 6e3:.2f} "
+        "of the paper's forces. With a linear spring and Coulomb friction the whole F_n-F_t curve scales with the "
+        f"approach speed, which the paper does not give (SPEC chose {v_n:g} m/s for 'at most 7 points'): the "
+        f"paper's values suggest an impact {min(1e4 / st['fn_start'], 6e3 / st['fn_end']):.1f} to "
+        f"{max(1e4 / st['fn_start'], 6e3 / st['fn_end']):.1f} times faster, which "
+        "would also put more points in contact")
     r30, rd = c30["sliding_ratio"], ob["dem_sliding_ratio"]
     ok30 = abs(c30["peak_fn_difference"]) < 0.02 and abs(c30["peak_ft_difference"]) < 0.10
     i_out = int(np.argmax(p30["gaps"]))
     row("Oblique impact (Fig. 9a): at Np = 30 'the comparison is excellent'", "DCDEM = DEM",
         f"peak F_n {_pct(c30['peak_fn_difference'])}, peak |F_t| {_pct(c30['peak_ft_difference'])}; "
-        f"|F_t|/F_n while sliding {r30:.3f} (DEM {rd:.3f} = mu)", c30["peak_ft_difference"], ok30,
+        f"|F_t|/F_n at half the peak F_n {r30:.3f} (DEM {rd:.3f}{' = mu, sliding' if abs(rd - ob['mu']) < 1e-3 else ''})", c30["peak_ft_difference"], ok30,
         "peak F_n within 2% and peak |F_t| within 10% of DEM",
         "" if ok30 else
         f"a point of grain 2 {1e3 * p30['gaps'][i_out]:.2f} mm outside grain 1 carries weight "
@@ -456,9 +455,10 @@ def claims(ob, nm, soft, sh, var) -> list[dict]:
     ok = -0.40 <= dft <= -0.20
     row("Soft oblique impact: tangential peak about 30% lower with DCDEM", "-30%", f"{_pct(dft)}",
         dft, ok, "-40% <= difference <= -20%", "" if ok else
-        "not reproduced, and not explained by the candidate radius (see the variant): our point forces each "
-        "reach their own Coulomb limit, so the pair's tangential force follows mu F_n as in DEM; what lowers "
-        "the paper's tangential force is not identified", f"{_pct(soft_v['peak_ft_difference'])}")
+        "not reproduced, nor with the variant: the tangential peak comes early in the loading, where DCDEM's "
+        f"|F_t|/F_n (at half the peak F_n: {soft['case']['sliding_ratio']:.3f}) is close to DEM's "
+        f"({soft['dem_sliding_ratio']:.3f}); what lowers the paper's tangential force is not identified",
+        f"{_pct(soft_v['peak_ft_difference'])}")
     cf, af = soft["contact_fraction"], soft["arc_fraction"]
     ok = 0.07 <= af <= 0.13
     row("Soft oblique impact: ~10% of the surface in contact at maximum overlap", "~10%",
@@ -642,6 +642,8 @@ def main(args) -> int:
             raise StudyError(f"--reuse: the runs in {runs_dir} were made with plan {manifest['plan']}, not {asdict(plan)}")
         print(f"paper study: analysing the runs of {manifest['started']} in {runs_dir}")
         runs = {lab: read_run(runs_dir / lab / f"{e['scene_name']}.h5") for lab, e in manifest["runs"].items()}
+        manifest["remade"] = (f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')} by commit "
+                              f"{machine()['commit']} (`--reuse`)")
     else:
         runs_dir.mkdir(parents=True, exist_ok=True)
         manifest = {"plan": asdict(plan), "command": command, "machine": machine(),

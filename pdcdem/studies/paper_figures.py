@@ -314,8 +314,9 @@ def profiles_overlay(out, sh):
     for ax, k in zip(axes, q):
         for m, colour, name in (("dcdem", DCDEM, "DCDEM"), ("dem", DEM, "DEM")):
             ax.plot(sh[m]["profiles"]["mean"][k], sh[m]["y"], "-", color=colour, label=name)
-        for y0 in (sh["dem"]["y"][sh["dem"]["wall_bins"]]):
-            ax.axhline(y0, color="0.85", lw=4, zorder=0)
+        edges = sh["dem"]["edges"]
+        for b in np.flatnonzero(sh["dem"]["wall_bins"]):
+            ax.axhspan(edges[b], edges[b + 1], color="0.9", lw=0, zorder=0)
         ax.set_xlabel(LABELS[k])
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("y (m)")

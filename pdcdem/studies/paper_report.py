@@ -64,7 +64,8 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                                f"({wall / 60:.1f} min wall in all)"),
                  ("machine", f"{m['cores']} cores ({m['cpu']}), {m['system']}, Python {m['python']}; load average "
                              f"{m['load_average']:.1f} at the start (other work on the machine slows the runs)"),
-                 ("code", f"pdcdem {m['pdcdem']}, commit {m['commit']}"),
+                 ("code", f"pdcdem {m['pdcdem']}, commit {m['commit']}"
+                          + (f"; this report re-made from those runs on {manifest['remade']}" if manifest.get("remade") else "")),
                  ("plan", f"**{plan.name}**: {plan.note}"),
                  ("impacts", "to the scene's t_end at 200 steps per collision (the same in every plan)"),
                  ("shear cell", f"{sh['dcdem']['t_end']:.4g} s of simulated time each for DCDEM and DEM on "
@@ -120,9 +121,10 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                f"then sticking while the contact unloads and F_t changes sign, sliding again from F_n = "
                f"{st['fn_end']:.0f} N (F_t = {st['ft_end']:.0f} N). The paper: 10000 N, -1000 N and 6000 N. "
                if st else "DEM shows no stick phase. ") +
-              "In DCDEM the pair force is a weighted mean of point forces, each capped by its own Coulomb limit "
-              "along its own normal, so the pair's |F_t|/F_n stays below mu even while the points slide; its "
-              "turn (most negative F_t) is at " + ", ".join(
+              "In DCDEM the pair force is a weighted mean of point forces, each along its own point's normal and "
+              "capped by its own Coulomb limit, so the pair's |F_t|/F_n need not reach mu while the points slide "
+              "(at half the peak F_n: " + ", ".join(f"Np = {n}: {c['sliding_ratio']:.3f}" for n, c in ob["cases"].items())
+              + f"; DEM {ob['dem_sliding_ratio']:.3f}). Its turn (most negative F_t) is at " + ", ".join(
                   f"Np = {n}: F_n = {c['turn']['fn']:.0f} N, F_t = {c['turn']['ft']:.0f} N"
                   for n, c in ob["cases"].items()) + f" (DEM: {ob['dem_turn']['fn']:.0f} N, {ob['dem_turn']['ft']:.0f} N).\n",
               _fig(figures, "fn_ft", "Fig. 9: F_n against F_t on grain 2, DCDEM (red) and DEM (green)."), "",
@@ -149,7 +151,10 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                      [("DEM", f"{nm['dem']['fit']:.4f}", f"{nm['dem']['peak']:.4f}", f"{100 * nm['dem']['residual']:.2f}%", "")]
                      + [(f"DCDEM Np = {n}", f"{c['fit']:.4f}", f"{c['peak']:.4f}", f"{100 * c['residual']:.2f}%",
                          f"{c['peak_overlap'] / c['ds']:.2f}") for n, c in nm["cases"].items()]), "",
-              _fig(figures, "normal", "Fig. 10: normal force against overlap."), ""]
+              _fig(figures, "normal", "Fig. 10: normal force against overlap."), "",
+              "The largest departure from the line is at Np = " + max(nm["cases"], key=lambda n: nm["cases"][n]["residual"]).__str__()
+              + " (" + ", ".join(f"Np = {n}: {100 * c['residual']:.2f}%" for n, c in nm["cases"].items())
+              + "); the paper sees small jumps at Np = 900 and a linear law up to Np = 300.\n"]
 
     # ---- soft
     sd, sc = soft["dem"], soft["dcdem"]
