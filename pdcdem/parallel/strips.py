@@ -83,6 +83,7 @@ class Strips:
         self.le_momentum = 0.0
         self.halo_seconds = 0.0     # building and exchanging the halo
         self.migrate_seconds = 0.0  # migration and load balance
+        self.wait_seconds = 0.0     # of those two, blocked in MPI (messages, the peer's progress)
 
     # ---- geometry
     def set_edges(self, edges: np.ndarray):
@@ -201,7 +202,7 @@ class Strips:
         for r in near:
             send = g.pack(leave[dest[leave] == r])
             requests.append(self.comm.Isend(send, dest=r, tag=_MIGRATE_TAG))
-        parts = []
+        parts, t0 = [], MPI.Wtime()
         for r in near:
             status = MPI.Status()
             message = self.comm.Mprobe(source=r, tag=_MIGRATE_TAG, status=status)
@@ -209,18 +210,21 @@ class Strips:
             message.Recv(buf)
             parts.append(buf)
         MPI.Request.Waitall(requests)
+        self.wait_seconds += MPI.Wtime() - t0
         return parts[0] if len(parts) == 1 else np.concatenate(parts)
 
     def _migrate_anywhere(self, g, dest, leave) -> np.ndarray:
         leave = leave[np.argsort(dest[leave], kind="stable")]
         counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
         recv_counts = np.empty(self.size, np.int64)
-        self.comm.Alltoall(counts, recv_counts)
         width = g.width()
         send = g.pack(leave)
+        t0 = MPI.Wtime()
+        self.comm.Alltoall(counts, recv_counts)
         recv = np.empty((int(recv_counts.sum()), width))
         self.comm.Alltoallv([send, (counts * width, None), MPI.DOUBLE],
                             [recv, (recv_counts * width, None), MPI.DOUBLE])
+        self.wait_seconds += MPI.Wtime() - t0
         return recv
 
     # ---- halo: copies of grains within reach of this strip, from the neighbour strips
@@ -260,6 +264,7 @@ class Strips:
             sent[direction] = buf
             if dest != self.rank:
                 requests.append(self.comm.Isend(buf, dest=dest, tag=_HALO_TAG + direction))
+        t0 = MPI.Wtime()
         for direction in (-1, +1):
             source = self.rank - direction
             if not 0 <= source < self.size and not self.ring:
@@ -274,6 +279,7 @@ class Strips:
             message.Recv(buf)
             received.append(buf)
         MPI.Request.Waitall(requests)
+        self.wait_seconds += MPI.Wtime() - t0
         return received
 
     def _with_x_images(self, g: Grains, received: list[np.ndarray]) -> np.ndarray:
