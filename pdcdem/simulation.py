@@ -222,7 +222,7 @@ class Simulation:
         g.torque[:] = 0.0
         self.wall_force[:] = 0.0
         stats = np.zeros(STATS_SIZE)
-        new = history.empty(n_own, self.slots)
+        new = self._fresh_history(n_own)
         self.contact_points = np.zeros(n_own, np.int64)
         if n_own:
             start, index = neighbour_lists(asm.pos, asm.radius, asm.gid, n_own, n_all, self.margin, self.reach)
@@ -249,11 +249,22 @@ class Simulation:
                 dem_wall_forces(n_own, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
                                 dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                                 g.force, g.torque, self.wall_force, stats)
+        old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
         g.set_history(new)
+        self._spare_history = old  # cleared and reused as the next step's new lists
         t2 = time.perf_counter()
         self.timers["neighbours"] += t1 - t0
         self.timers["contacts"] += t2 - t1
         self._guard(stats)
+
+    def _fresh_history(self, n_own):
+        """Empty spring lists for this step: last step's old lists, cleared, when their shape
+        fits (clearing the slots in use is far cheaper than new n x slots arrays each step)."""
+        spare, self._spare_history = getattr(self, "_spare_history", None), None
+        if spare is not None and spare[1].shape == (n_own, self.slots):
+            history.clear(*spare)
+            return spare
+        return history.empty(n_own, self.slots)
 
     def _point_buffers(self, n_own):
         """Per-point forces are kept only for scenes that record them (impact diagnostics)."""

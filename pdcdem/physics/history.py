@@ -18,6 +18,19 @@ def empty(n, slots):
             np.zeros((n, slots), np.int32), np.zeros((n, slots)))
 
 
+@njit(cache=True)
+def clear(n_n, n_partner, n_point, n_xi):
+    """Make lists written by `store` equal to `empty(n, slots)` again, touching only the slots
+    in use: filling all n x slots entries anew every step cost more than the DEM contact
+    kernel at 57k grains (and DCDEM keeps 96 slots a grain)."""
+    for a in range(len(n_n)):
+        for s in range(n_n[a]):
+            n_partner[a, s] = -9
+            n_point[a, s] = 0
+            n_xi[a, s] = 0.0
+        n_n[a] = 0
+
+
 @njit(inline="always")
 def recall(h_n, h_partner, h_point, h_xi, a, partner, point):
     for s in range(h_n[a]):

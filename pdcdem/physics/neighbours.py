@@ -48,36 +48,38 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
         order[fill[cell[a]]] = a
         fill[cell[a]] += 1
 
+    # one sweep, appending to `index` (doubled when full): a count-then-fill pair of sweeps
+    # scanned every cell twice and was ~2x slower at 57k grains
     start = np.zeros(n_own + 1, np.int64)
-    index = np.empty(0, np.int64)
-    for sweep in range(2):  # first count, then fill
-        if sweep == 1:
-            for a in range(n_own):
-                start[a + 1] += start[a]
-            index = np.empty(start[n_own], np.int64)
-        for a in range(n_own):
-            k = start[a]
-            cx = cell[a] % nx
-            cy = cell[a] // nx
-            for jy in range(max(0, cy - 1), min(ny, cy + 2)):
-                for jx in range(max(0, cx - 1), min(nx, cx + 2)):
-                    c = jx + nx * jy
-                    for s in range(cell_start[c], cell_start[c + 1]):
-                        b = order[s]
-                        if b == a:
-                            continue
-                        dx = pos[b, 0] - pos[a, 0]
-                        dy = pos[b, 1] - pos[a, 1]
-                        reach = radius[a] + radius[b] + margin
-                        if dx * dx + dy * dy < reach * reach:
-                            if sweep == 0:
-                                start[a + 1] += 1
-                            else:
-                                # insertion sort by global id keeps the list ordered
-                                j = k
-                                while j > start[a] and gid[index[j - 1]] > gid[b]:
-                                    index[j] = index[j - 1]
-                                    j -= 1
-                                index[j] = b
-                                k += 1
+    index = np.empty(max(64, 4 * n_own), np.int64)
+    k = 0
+    for a in range(n_own):
+        start[a] = k
+        cx = cell[a] % nx
+        cy = cell[a] // nx
+        xa, ya, ra = pos[a, 0], pos[a, 1], radius[a]
+        for jy in range(max(0, cy - 1), min(ny, cy + 2)):
+            for jx in range(max(0, cx - 1), min(nx, cx + 2)):
+                c = jx + nx * jy
+                for s in range(cell_start[c], cell_start[c + 1]):
+                    b = order[s]
+                    if b == a:
+                        continue
+                    dx = pos[b, 0] - xa
+                    dy = pos[b, 1] - ya
+                    reach = ra + radius[b] + margin  # the same sum as the kernels'
+                    if dx * dx + dy * dy < reach * reach:
+                        if k == len(index):
+                            grown = np.empty(2 * len(index), np.int64)
+                            grown[:k] = index[:k]
+                            index = grown
+                        # insertion sort by global id keeps the list ordered
+                        j = k
+                        while j > start[a] and gid[index[j - 1]] > gid[b]:
+                            index[j] = index[j - 1]
+                            j -= 1
+                        index[j] = b
+                        k += 1
+    start[n_own] = k
+    index = index[:k]
     return start, index

@@ -6,18 +6,31 @@ deformable grains), so halos carry points and the force kernel reads them, not t
 """
 import math
 
+import numpy as np
 from numba import njit
 
 
 @njit(cache=True)
 def place_surface_points(pos, angle, radius, n, points):
-    """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np) for a < n."""
+    """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np) for a < n.
+
+    The grain's rotation is applied to a table of the points' directions (angle addition):
+    one cos/sin pair per grain instead of one per point, which made this ~2/3 of a DCDEM step
+    at Np = 90 (it runs over every grain, every step).
+    """
     n_p = points.shape[1]
+    ck = np.empty(n_p)
+    sk = np.empty(n_p)
+    for k in range(n_p):
+        ck[k] = math.cos(2.0 * math.pi * k / n_p)
+        sk[k] = math.sin(2.0 * math.pi * k / n_p)
     for a in range(n):
+        c = radius[a] * math.cos(angle[a])
+        s = radius[a] * math.sin(angle[a])
+        x, y = pos[a, 0], pos[a, 1]
         for k in range(n_p):
-            th = angle[a] + 2.0 * math.pi * k / n_p
-            points[a, k, 0] = pos[a, 0] + radius[a] * math.cos(th)
-            points[a, k, 1] = pos[a, 1] + radius[a] * math.sin(th)
+            points[a, k, 0] = x + (c * ck[k] - s * sk[k])
+            points[a, k, 1] = y + (s * ck[k] + c * sk[k])
 
 
 @njit(inline="always")
