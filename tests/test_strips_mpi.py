@@ -63,11 +63,14 @@ def test_one_and_two_ranks_give_the_same_bits(name, method, balance):
     for _ in range(4):  # 4 x 500 steps, compared after each part
         sim.run(500)
         got = sim.global_rows(fields)
+        differ = None
         if ref is not None:
             ref.run(500)
             want = ref.global_rows(fields)
-            for f in fields:
-                np.testing.assert_array_equal(got[f], want[f], err_msg=f"{f} at step {sim.step_count}")
+            differ = {f: float(np.max(np.abs(got[f] - want[f]), initial=0.0)) if got[f].shape == want[f].shape
+                      else "shape" for f in fields if not np.array_equal(got[f], want[f])}
+        differ = WORLD.bcast(differ)  # every rank fails together instead of waiting for rank 0
+        assert not differ, f"1 and 2 ranks differ at step {sim.step_count}: {differ}"
     assert WORLD.bcast(check.bad_steps if WORLD.rank == 0 else None) == []
     n = crossings(sim)
     # grains really crossed every seam the scene has, and the edges really moved
