@@ -6,6 +6,7 @@
     python -m pdcdem scenes [--keys [--markdown]]
     python -m pdcdem info
     python -m pdcdem study {paper,...} [ARGS]    e.g. study paper --quick -> docs/paper/
+    python -m pdcdem bench [--quick] [--no-lammps] [-o FILE]   -> docs/bench.md (./run bench)
 
 SCENE is a built-in scene name or a .toml file. Under MPI: mpirun -n 2 python -m pdcdem ...
 """
@@ -40,6 +41,7 @@ def _parser() -> argparse.ArgumentParser:
     scenes.add_argument("--keys", action="store_true", help="list every scene key with unit, default, meaning")
     scenes.add_argument("--markdown", action="store_true", help="with --keys: as the docs/scene-keys.md page")
     sub.add_parser("info", help="versions, MPI library, parallel HDF5, numba cache")
+    sub.add_parser("bench", help="benchmark DEM/DCDEM (and LAMMPS) -> docs/bench.md; bench --help", add_help=False)
     from .studies import add_parsers
     add_parsers(sub.add_parser("study", help="a study: its runs and a generated report, e.g. study paper --quick"))
     return p
@@ -185,6 +187,10 @@ def cmd_info() -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["bench"]:  # its own options (pdcdem/bench.py); one process, runs its own ranks
+        from .bench import main as bench_main
+        return bench_main(argv[1:])
     args = _parser().parse_args(argv)
     if args.command is None:
         args = _parser().parse_args(["run", DEFAULT_SCENE])
