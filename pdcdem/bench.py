@@ -92,8 +92,9 @@ def run_case(args) -> dict | None:
         sim.run(args.steps)
         wall = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
         segments.append(wall)
-        # each rank's share, then the slowest rank's (what the step waits for)
-        timers.append({k: comm.allreduce(v, op=MPI.MAX) / args.steps for k, v in sim.timers.items()})
+        # the split of the slowest rank (the one with the most time in its timers): what the step waits for
+        split = comm.allgather({k: v / args.steps for k, v in sim.timers.items()})
+        timers.append(max(split, key=lambda t: sum(t.values())))
         # contacts a grain has at the end of the segment (each grain counts its own)
         contacts.append(sim.stats[ST_CONTACTS] / sim.strips.sum([len(sim.grains)])[0])
     peak = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - rss0, op=MPI.SUM)
@@ -396,7 +397,11 @@ def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
                 out.append(f"| {n} | {name} | {step:.3f} | " + " | ".join(f"{t.get(k, 0.0):.3f}" for k in known)
                            + f" | {other:.3f} | {r['output_per_snapshot'] * 1e3:.1f} ms | {r['contacts_per_grain']:.2f} "
                            f"| {r['rss_per_grain'] / 1024:.1f} KiB |")
-    out += ["", "`other`: recorders (energy ledger), Python glue between the timed parts. `output per snapshot`: one "
+    out += ["", "`neighbours` includes assembling the owned and halo grains into the arrays the kernels read (for "
+            "DCDEM a copy of every surface point, each step); `halo` includes placing the surface points, folding "
+            "the grains into the cell, migration and the halo exchange; `guard` is the per-step collective check "
+            "(on 2 ranks it includes waiting for the other rank). "
+            "`other`: recorders (energy ledger), Python glue between the timed parts. `output per snapshot`: one "
             "H5MD frame of all grains (collective write, after the timed segments); at the scene's one snapshot per "
             "simulated second it is paid once every ~4250 steps. `RSS/grain`: peak resident memory growth of all "
             "ranks from building the simulation to the end of the run, over N (at small N it is mostly the fixed cost "
@@ -474,7 +479,9 @@ def limits(results, lammps, find, lfind) -> list[str]:
         cs = c["median"] / c["steps"]
         lines.append(f"DCDEM Np = 90 at N = {n}: {cs * 1e3:.2f} ms a step ({cs / step:.1f}x DEM); contact kernels "
                      f"{c['timers'].get('contacts', 0) / cs:.0%}, surface points and halo "
-                     f"{c['timers'].get('halo', 0) / cs:.0%}, neighbour search {c['timers'].get('neighbours', 0) / cs:.0%}.")
+                     f"{c['timers'].get('halo', 0) / cs:.0%}, neighbour search with the assembly of owned and halo arrays "
+                     f"{c['timers'].get('neighbours', 0) / cs:.0%}: most of that is copying every surface point "
+                     "into the assembled arrays each step, which owned and halo points kept in one buffer would avoid.")
     two = find(n, "dem", None, 2)
     if two:
         lines.append(f"On 2 ranks (DEM, N = {n}) the halo part is {two['timers'].get('halo', 0) / (two['median'] / two['steps']):.0%} "
