@@ -582,8 +582,12 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--shear-time", type=float, default=None, help="override the plan's shear-cell length (s)")
     p.add_argument("--average", type=float, default=None, help="override the plan's averaging period (s)")
     p.add_argument("--window", type=float, default=None, help="override the plan's profile window (s)")
-    p.add_argument("--reuse", action="store_true",
-                   help="analyse the run files of an earlier study in --runs again instead of running them")
+    again = p.add_mutually_exclusive_group()
+    again.add_argument("--reuse", action="store_true",
+                       help="analyse the run files of an earlier study in --runs again instead of running them")
+    again.add_argument("--resume", action="store_true",
+                       help="continue an interrupted study in --runs: keep its finished runs, continue a run "
+                            "stopped by a SIGTERM from its checkpoint")
 
 
 def _plan(args) -> Plan:
@@ -634,41 +638,64 @@ def main(args) -> int:
     if args.out != Path("docs/paper"):
         command += f" -o {args.out}"
 
+    now = lambda: datetime.datetime.now().astimezone().isoformat(timespec="seconds")  # noqa: E731
+    earlier = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
+    if (args.reuse or args.resume) and earlier and earlier["plan"] != asdict(plan):
+        raise StudyError(f"the runs in {runs_dir} were made with plan {earlier['plan']}, not {asdict(plan)}")
     if args.reuse:
-        if not manifest_path.is_file():
+        if earlier is None:
             raise StudyError(f"--reuse: no earlier study in {runs_dir} (no manifest.json)")
-        manifest = json.loads(manifest_path.read_text())
-        if manifest["plan"] != asdict(plan):
-            raise StudyError(f"--reuse: the runs in {runs_dir} were made with plan {manifest['plan']}, not {asdict(plan)}")
+        manifest = earlier
+        if "finished" not in manifest:
+            raise StudyError(f"--reuse: the study in {runs_dir} did not finish; continue it with --resume")
         print(f"paper study: analysing the runs of {manifest['started']} in {runs_dir}")
         runs = {lab: read_run(runs_dir / lab / f"{e['scene_name']}.h5") for lab, e in manifest["runs"].items()}
-        manifest["remade"] = (f"{datetime.datetime.now().astimezone().isoformat(timespec='seconds')} by commit "
-                              f"{machine()['commit']} (`--reuse`)")
+        manifest["remade"] = f"{now()} by commit {machine()['commit']} (`--reuse`)"
     else:
         runs_dir.mkdir(parents=True, exist_ok=True)
-        manifest = {"plan": asdict(plan), "command": command, "machine": machine(),
-                    "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds"), "runs": {}}
-        print(f"paper study ({plan.name}: {plan.note}); run files in {runs_dir}", flush=True)
-        t0 = time.perf_counter()
+        if args.resume and earlier:
+            manifest = earlier
+            manifest.setdefault("resumed", []).append(f"{now()} (commit {machine()['commit']})")
+            print(f"paper study: continuing the study of {manifest['started']} in {runs_dir}", flush=True)
+        else:
+            manifest = {"plan": asdict(plan), "command": command, "machine": machine(), "started": now(), "runs": {}}
+            print(f"paper study ({plan.name}: {plan.note}); run files in {runs_dir}", flush=True)
+        manifest.pop("finished", None)
         runs = {}
 
-        def execute(batch, parallel=1):
-            """Run a batch, `parallel` runs at a time (one-rank impacts share the cores)."""
-            from concurrent.futures import ThreadPoolExecutor
-            with ThreadPoolExecutor(max_workers=parallel) as pool:
-                paths = list(pool.map(lambda r: r.execute(runs_dir), batch))
-            for r, path in zip(batch, paths):
-                runs[r.label] = read_run(path)
+        import threading
+        lock = threading.Lock()
+
+        def one(r):
+            """Run r and enter it in the manifest at once, so that --resume keeps it."""
+            r.execute(runs_dir, resume=args.resume)
+            with lock:
                 manifest["runs"][r.label] = {"command": r.shown(Path("out/paper") / plan.name.rstrip("*") / r.label),
-                                             "ranks": r.ranks, "wall": r.wall, "scene_name": r.scene_name}
-            manifest_path.write_text(json.dumps(manifest, indent=1))
+                                             "ranks": r.ranks, "wall": r.wall, "segments": r.segments,
+                                             "scene_name": r.scene_name}
+                manifest_path.write_text(json.dumps(manifest, indent=1))
+
+        def execute(batch, parallel=1):
+            """Run a batch, `parallel` runs at a time (one-rank impacts share the cores), stopping
+            at the first failure; runs the manifest lists as done (--resume) are read, not run."""
+            from concurrent.futures import FIRST_EXCEPTION, ThreadPoolExecutor, wait
+            todo = [r for r in batch if r.label not in manifest["runs"]]
+            with ThreadPoolExecutor(max_workers=parallel) as pool:
+                futures = [pool.submit(one, r) for r in todo]
+                done, pending = wait(futures, return_when=FIRST_EXCEPTION)
+                for f in pending:
+                    f.cancel()
+                for f in done:
+                    f.result()  # raises the first failure
+            for r in batch:
+                runs[r.label] = read_run(r.h5(runs_dir))
 
         cores = max(1, min(2, os.cpu_count() or 1))
         execute(impact_runs(), cores)
         execute(peak_runs(runs), cores)
         execute(shear_runs(plan))
-        manifest["wall"] = time.perf_counter() - t0
-        manifest["finished"] = datetime.datetime.now().astimezone().isoformat(timespec="seconds")
+        manifest["wall"] = sum(e["wall"] for e in manifest["runs"].values())
+        manifest["finished"] = now()
         manifest_path.write_text(json.dumps(manifest, indent=1))
 
     ob, nm, soft = analyse_oblique(runs), analyse_normal(runs), analyse_soft(runs)

@@ -61,7 +61,9 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
              _table(("", ""), [
                  ("command", f"`{manifest['command']}`"),
                  ("runs made", f"{manifest['started']} to {manifest.get('finished', '?')} "
-                               f"({wall / 60:.1f} min wall in all)"),
+                               f"({wall / 60:.1f} min: the sum of the runs' wall times"
+                               + (f"; interrupted and continued with --resume on {', '.join(manifest['resumed'])}"
+                                  if manifest.get("resumed") else "") + ")"),
                  ("machine", f"{m['cores']} cores ({m['cpu']}), {m['system']}, Python {m['python']}; load average "
                              f"{m['load_average']:.1f} at the start (other work on the machine slows the runs)"),
                  ("code", f"pdcdem {m['pdcdem']}, commit {m['commit']}"
@@ -220,7 +222,10 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
               "snapshots and profiles this report reads. `_peak` runs repeat a DCDEM impact with the surface "
               "forces saved at the time of maximum overlap found by the first run.\n",
               _table(("run", "command", "wall (s)"),
-                     [(lab, f"`{e['command']}`", f"{e['wall']:.1f}") for lab, e in manifest["runs"].items()]), "",
+                     [(lab, f"`{e['command']}`" + (f" (stopped by a SIGTERM and continued from its checkpoint with "
+                                                   f"`--restart`: {e['segments']} segments)" if e.get("segments", 1) > 1
+                                                   else ""), f"{e['wall']:.1f}")
+                      for lab, e in manifest["runs"].items()]), "",
               "## Reproducing\n",
               f"- `python -m pdcdem study paper --quick` (`./run paper --quick`): the impacts and "
               f"{PLANS['quick'].shear_time:g} s of each shear cell, a few minutes on 2 cores "
