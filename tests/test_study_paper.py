@@ -11,6 +11,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
+# The quick study runs ~20 impacts and 2 x 10 s of shear cell on 2 ranks: a few minutes on an
+# idle machine, but it was seen to take 15 min on a shared one; a slow machine should not fail it.
+pytestmark = pytest.mark.timeout(2400)
 
 
 @pytest.fixture(scope="module")
@@ -19,7 +22,7 @@ def quick(tmp_path_factory):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     out = subprocess.run([sys.executable, "-m", "pdcdem", "study", "paper", "--quick", "-o", str(tmp / "report"),
                           "--runs", str(tmp / "runs")], capture_output=True, text=True, env=env, cwd=ROOT,
-                         timeout=900)
+                         timeout=2300)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return tmp / "report", out.stdout
 
