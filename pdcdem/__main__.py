@@ -63,6 +63,8 @@ def prepare_run(args, comm) -> SimpleNamespace:
             raise scn.SceneError("--restart continues the output next to the checkpoint: leave out -o")
         ckpt = read_checkpoint(args.restart, s, sim.dt)
         sim.restore(ckpt)
+        if "energy" in ckpt.recorders:  # the energy ledger's books continue (else they restart here)
+            sim.ledger.restore(ckpt.recorders["energy"])
         path = ckpt.path.parent / ckpt.snapshot_file
     else:
         path = (args.out or Path("out") / s["scene.name"]) / f"{s['scene.name']}.h5"
@@ -82,7 +84,16 @@ def prepare_run(args, comm) -> SimpleNamespace:
         sim.add_recorder(impact)
     checkpoints = Checkpoints(output, snapshots)  # last: it saves the other recorders' state
     sim.add_recorder(checkpoints)
-    return SimpleNamespace(sim=sim, output=output, impact=impact, checkpoints=checkpoints, restart=ckpt)
+    return SimpleNamespace(sim=sim, output=output, impact=impact, checkpoints=checkpoints, restart=ckpt,
+                           snapshots=snapshots)
+
+
+def write_energy(run):
+    """Collective: the energy ledger's time series and summary -> /observables/energy."""
+    from .analysis.energy import __doc__ as definition
+    ledger, rank0 = run.sim.ledger, run.sim.strips.rank == 0
+    run.output.observable("energy", ledger.series() if rank0 else None,
+                          dict(ledger.summary(), definition=definition) if rank0 else None)
 
 
 def finish_run(run):
@@ -94,6 +105,10 @@ def finish_run(run):
         run.output.observable("surface_force", impact.surface)
         for k, v in (summary or {}).items():
             run.sim.log(f"  {k:28s} {v:.6g}")
+    write_energy(run)
+    led = run.sim.ledger
+    run.sim.log(f"  energy balance error {led.relative_error:+.2e} of E0 + wall work in (largest "
+                f"{led.max_relative_error:.2e}); /observables/energy")
 
 
 # SIGTERM (a scheduler's time limit): every rank stops after the same step, writes a final
@@ -120,6 +135,7 @@ def _catch_term(on: bool):
 
 
 def cmd_run(args, comm) -> int:
+    from .simulation import SimulationError
     try:
         run = prepare_run(args, comm)
         sim, s = run.sim, run.sim.scene
@@ -131,7 +147,14 @@ def cmd_run(args, comm) -> int:
                 f"(t_c/{sim.t_contact / sim.dt:.0f}), {sim.n_steps} steps to t = {s['time.t_end']:g} s{start}")
         t0 = time.perf_counter()
         first = sim.step_count
-        sim.run()
+        try:
+            sim.run()
+        except SimulationError:
+            # the guard stopped every rank at the same step: keep the state it stopped on
+            run.snapshots.finish(sim)
+            write_energy(run)
+            sim.log(f"guard stop: final snapshot (step {sim.step_count}) and energy ledger in {run.output.path}")
+            raise
         wall = time.perf_counter() - t0
         finish_run(run)
     finally:

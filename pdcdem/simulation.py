@@ -14,11 +14,14 @@ import time
 import numpy as np
 
 from . import initial
+from .analysis.energy import EnergyLedger
 from .parallel.strips import Box, Strips
 from .physics import history
 from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
-from .physics.law import damping_beta, make_law
+from .physics.guard import GUARD_FLAGS, guard_buffers
+from .physics.ledger import ENERGY_TERMS, accumulator, read_back
+from .physics.law import LAW_KT, damping_beta, make_law
 from .scene import Scene, SceneError
 from .state import Assembled, Grains, Halo
 
@@ -28,6 +31,10 @@ from .state import Assembled, Grains, Halo
 TEST_FAULT = "PDCDEM_TEST_FAULT"
 
 DT_SAFETY = 0.5  # refuse dt above this fraction of the explicit limit 2/omega_0
+# Fewest surface points: below 7 the point spacing ds = 2 pi R / Np exceeds the radius, the
+# surface is not resolved (Np = 3 and 5 give pair forces that are 60% and 17% out of balance
+# and do not end at separation, docs/stability), so such a scene is refused.
+MIN_POINTS = 7
 
 
 class SimulationError(RuntimeError):
@@ -48,6 +55,11 @@ class Simulation:
         self.comm = comm or MPI.COMM_WORLD
         self.dcdem = scene.is_dcdem
         self.n_points = scene["dcdem.points"] if self.dcdem else 0
+        if self.dcdem and self.n_points < MIN_POINTS:
+            raise SceneError(f"{scene.source}: dcdem.points = {self.n_points} puts the surface points "
+                             f"{2 * math.pi / self.n_points:.2f} R apart, more than the grain radius: the surface is "
+                             f"not resolved and the pair forces are meaningless; use dcdem.points >= {MIN_POINTS} "
+                             "(the paper uses 30 to 900)")
         self.slots = scene["dcdem.history_slots"] if self.dcdem else 16
         c = scene.contact
         k_t = c.k_t if c.k_t is not None else c.k_n * 2 * (1 - c.poisson) / (2 - c.poisson)
@@ -78,7 +90,8 @@ class Simulation:
                                     gid=mine, n_points=self.n_points, slots=self.slots)
         self.wall_force = np.zeros((len(self.walls), 2))
         self.stats = np.zeros(STATS_SIZE)
-        self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo"), 0.0)
+        self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo", "guard"), 0.0)
+        self.energy = np.zeros(ENERGY_TERMS)  # this step's energy ledger terms, all ranks (physics/ledger.py)
         self.warned_lost_centre = False
         self.recorders = []
         # stop_signal: set on this rank (SIGTERM); stop_requested: the collective verdict of
@@ -89,6 +102,10 @@ class Simulation:
         self._place_points()
         self.halo = self.strips.halo(self.grains, self.t)
         self.compute_forces(dt_hist=0.0)
+        self._guard()
+        # every run keeps the energy ledger (its sums ride on the guard's reduction)
+        self.ledger = EnergyLedger()
+        self.add_recorder(self.ledger)
 
     # ---- assembly from the scene
     def _initial_state(self):
@@ -208,7 +225,10 @@ class Simulation:
             self._after_move()
             self.compute_forces(dt)
             t1 = time.perf_counter()
-        self.timers["integrate"] += time.perf_counter() - t1
+        t2 = time.perf_counter()
+        self.timers["integrate"] += t2 - t1
+        self._guard()  # on the final state of the step (after the VV correction)
+        self.timers["guard"] += time.perf_counter() - t2
         for r in self.recorders:
             r.after_step(self)
 
@@ -222,6 +242,7 @@ class Simulation:
         g.torque[:] = 0.0
         self.wall_force[:] = 0.0
         stats = np.zeros(STATS_SIZE)
+        energy = accumulator()
         new = self._fresh_history(n_own)
         self.contact_points = np.zeros(n_own, np.int64)
         if n_own:
@@ -233,29 +254,32 @@ class Simulation:
             dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
                               asm.points, start, index, self.law, self.q, self.measure, self.candidate, dt_hist,
                               g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                              g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats)
+                              g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats, energy)
             if len(self.walls):
                 from .physics.walls import dcdem_wall_forces
                 dcdem_wall_forces(n_own, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
                                   self.walls, self.law, self.q, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi,
-                                  *new, g.force, g.torque, self.contact_points, self.wall_force, stats)
+                                  *new, g.force, g.torque, self.contact_points, self.wall_force, stats, energy)
         elif n_own:
             from .physics.dem import dem_pair_forces
             dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, start, index,
                             self.law, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                            g.force, g.torque, stats)
+                            g.force, g.torque, stats, energy)
             if len(self.walls):
                 from .physics.walls import dem_wall_forces
                 dem_wall_forces(n_own, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
                                 dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                                g.force, g.torque, self.wall_force, stats)
+                                g.force, g.torque, self.wall_force, stats, energy)
+            # energy ledger: tangential springs of the contacts that ended this step
+            history.dropped_spring_energy(n_own, g.h_n, g.h_partner, g.h_point, g.h_xi, *new[:3],
+                                          self.law[LAW_KT], energy)
         old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists
         t2 = time.perf_counter()
         self.timers["neighbours"] += t1 - t0
         self.timers["contacts"] += t2 - t1
-        self._guard(stats)
+        self._stats_local, self._energy_local = stats, energy  # reduced by the guard at the end of the step
 
     def _fresh_history(self, n_own):
         """Empty spring lists for this step: last step's old lists, cleared, when their shape
@@ -272,21 +296,27 @@ class Simulation:
             return np.zeros((n_own, self.n_points, 2)), np.zeros((n_own, self.n_points))
         return np.zeros((0, 1, 2)), np.zeros((0, 1))
 
-    def _guard(self, stats):
-        """Collective check each step: the same verdict, and the same message, on all ranks."""
-        g = self.grains
-        finite = bool(np.isfinite(g.force.sum() + g.torque.sum() + g.pos.sum() + g.vel.sum()))
-        flags = self.strips.max([stats[ST_MAX_OVERLAP], stats[ST_OVERFLOW], 0.0 if finite else 1.0,
-                                 stats[ST_MAX_POINTS], stats[ST_LOST_CENTRE], float(self.stop_signal)])
+    def _guard(self):
+        """Collective check each step: the same verdict, and the same message, on all ranks.
+        One kernel fills the reduction buffers (physics/guard.py), one collective reduces them
+        with the energy ledger's terms; the message is only formatted when there is something
+        to say."""
+        g, stats, energy = self.grains, self._stats_local, self._energy_local
+        to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
+        guard_buffers(stats, len(g), g.pos, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia,
+                      float(self.stop_signal), energy, to_sum, to_max)
+        self.stats, flags, energy = self.strips.step_reduction(to_sum, to_max, energy)
+        read_back(energy, self.energy)
         self.stop_requested = bool(flags[5])
-        self.stats = self.strips.sum(stats)
         self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[0], flags[3]
+        limit = self.scene["guards.max_overlap_fraction"]
+        if not (flags[2] or flags[1] or flags[0] > limit or (flags[4] and not self.warned_lost_centre)):
+            return
         where = f"step {self.step_count} (t = {self.t:.6g} s)"
         if flags[2]:
             bad = self._first_bad_gid()
             raise SimulationError(f"{where}: non-finite position, velocity or force on grain {bad}; "
                                   "lower dt (time.steps_per_collision) or check the contact parameters")
-        limit = self.scene["guards.max_overlap_fraction"]
         if flags[0] > limit:
             mine = stats[ST_MAX_OVERLAP] == flags[0]
             gid, rank = self.strips.locate(stats[ST_MAX_OVERLAP_GID] if mine else math.inf)
@@ -352,7 +382,8 @@ class Simulation:
                     break
                 if bar is not None and (k % 50 == 49 or k == n_steps - 1):
                     bar.update(k + 1 - bar.n)
-                    bar.set_postfix_str(f"t={self.t:.4g}s contacts={int(self.stats[ST_CONTACTS])}", refresh=False)
+                    bar.set_postfix_str(f"t={self.t:.4g}s contacts={int(self.stats[ST_CONTACTS])} "
+                                        f"energy balance {self.ledger.relative_error:+.1e}", refresh=False)
         finally:
             if bar is not None:
                 bar.close()

@@ -330,6 +330,21 @@ class Strips:
         self.comm.Allreduce(buf, out, op=MPI.MAX)
         return out
 
+    def step_reduction(self, sums, maxes, exact):
+        """The per-step guard's one collective: float sums, maxes, and the integer bins of the
+        energy ledger's exact accumulator (summed as integers: the same bits on any number of
+        ranks). An Allgather of the three short buffers, reduced here in rank order."""
+        sums = np.ascontiguousarray(sums, np.float64)
+        maxes = np.ascontiguousarray(maxes, np.float64)
+        if self.size == 1:
+            return sums.copy(), maxes.copy(), exact.copy()
+        ns, nm = len(sums), len(maxes)
+        mine = np.concatenate([sums, maxes, exact.ravel().view(np.float64)])  # int64 bits ride as doubles
+        every = np.empty((self.size, len(mine)))
+        self.comm.Allgather(mine, every)
+        total = every[:, ns + nm:].copy().view(np.int64).sum(axis=0).reshape(exact.shape)
+        return every[:, :ns].sum(axis=0), every[:, ns:ns + nm].max(axis=0), total
+
     def locate(self, value: float) -> tuple[float, int]:
         """The smallest of the ranks' values and the rank that holds it (inf: none)."""
         if self.size == 1:

@@ -6,6 +6,14 @@ dx^ij and weight alpha^ij = (|n_A^i . n_B^j| dx^ij)^q, and computes a spring-das
 point-pair force F^ij. The point force F_A^i is the alpha-weighted mean over j, and the
 pair force on A is the alpha-weighted mean of the point forces over i (paper eq. 5).
 A computes its force from its own points only, so F_AB and F_BA need not be opposite.
+
+Energy ledger (stats slots, analysis/energy.py): the pair force is not the gradient of any
+energy in general, so its "spring energy" and "dissipation" are definitions. They are DEM's
+terms for each point pair (1/2 k_n dx^2 and the normal dashpot power), and for each point
+spring (1/2 k_t xi^2; the energy its point-pair tangential forces took from the relative
+motion and it did not keep, as friction when the point slides), averaged with the same
+alpha weights as the force (over partners j, then over points i), half from each side of
+the pair. In the one-point limit they are DEM's; the ledger's balance error measures the rest.
 """
 import math
 
@@ -13,8 +21,10 @@ import numpy as np
 from numba import njit
 
 from .dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, note_overlap
+from .ledger import note_energy
 from .history import recall, store
-from .law import damping_n, normal_force, reduced_mass, tangential_force
+from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
+                  tangential_force)
 from .surface import arc_range, chord_normal, half_arc
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
@@ -36,7 +46,7 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
 def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
                       nbr_start, nbr_index, law, q, measure, candidate, dt_hist,
                       h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
-                      force, torque, contact_points, point_force, point_alpha, stats):
+                      force, torque, contact_points, point_force, point_alpha, stats, energy):
     """Add the DCDEM pair forces on each owned grain; write its new per-point history.
 
     contact_points[a] counts A's points in contact. point_force/point_alpha (n_own, Np, ...)
@@ -72,6 +82,10 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
             sum_fx = 0.0
             sum_fy = 0.0
             sum_mo = 0.0
+            sum_u = 0.0  # energy ledger terms, weighted like the force
+            sum_p = 0.0
+            sum_r = 0.0
+            sum_s = 0.0
             n_contact = 0
             for k in range(k_lo, k_hi + 1):
                 i = k % n_p
@@ -116,17 +130,33 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
                     continue
                 # one tangential spring per (A, i, B), driven by the weighted slip of point i
                 vt_i = vt_sum / al_sum
-                xi = recall(h_n, h_partner, h_point, h_xi, a, gid[b], i) + vt_i * dt_hist
+                xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], i)
+                xi = xi_old + vt_i * dt_hist
                 fn_i = 0.0
                 ft_i = 0.0
+                u_i = 0.0  # energy ledger sums over the partners
+                p_i = 0.0
+                w_i = 0.0
                 for p in range(m):
                     fn = normal_force(law, c_n, buf_dx[p], buf_vn[p])
                     ft, _ = tangential_force(law, c_n, fn, xi, buf_vt[p])  # its own Coulomb cap
                     fn_i += buf_al[p] * fn
                     ft_i += buf_al[p] * ft
+                    u_i += buf_al[p] * buf_dx[p] * buf_dx[p]
+                    p_i += buf_al[p] * normal_dashpot_power(law, fn, buf_dx[p], buf_vn[p])
+                    w_i += buf_al[p] * ft * buf_vt[p]
                 fn_i /= al_sum
                 ft_i /= al_sum
+                slides = sliding(law, c_n, fn_i, xi, vt_i)
                 _, xi = tangential_force(law, c_n, fn_i, xi, vt_i)  # slip resets the spring
+                sum_u += al_sum * (0.5 * law[LAW_KT] * xi * xi) + 0.5 * law[LAW_KN] * u_i
+                sum_p += p_i
+                # tangential_loss with the weighted mean of F_t v_t over the partners
+                loss = -w_i * dt_hist - al_sum * 0.5 * law[LAW_KT] * (xi * xi - xi_old * xi_old)
+                if slides:
+                    sum_s += loss
+                else:
+                    sum_r += loss
                 if not store(n_n, n_partner, n_point, n_xi, a, gid[b], i, xi):
                     stats[ST_OVERFLOW] += 1
                 fx_i = -fn_i * nix + ft_i * tix
@@ -145,6 +175,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
             force[a, 0] += sum_fx / sum_al
             force[a, 1] += sum_fy / sum_al
             torque[a] += sum_mo / sum_al
+            note_energy(energy, 0.5, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
             contact_points[a] += n_contact
             stats[ST_CONTACTS] += 1
             stats[ST_POINTS] += n_contact

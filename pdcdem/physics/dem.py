@@ -10,12 +10,15 @@ import math
 from numba import njit
 
 from .history import recall, store
-from .law import damping_n, normal_force, reduced_mass, tangential_force
+from .ledger import note_energy
+from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
+                  tangential_force, tangential_loss)
 
-STATS_SIZE = 8
-# stats slots shared by all contact kernels (the driver reduces them over ranks)
+STATS_SIZE = 7
+# stats slots shared by all contact kernels (the driver reduces them over ranks); the energy
+# ledger's terms go to their own exact accumulator (physics/ledger.py)
 ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_CONTACTS, ST_POINTS, ST_LOST_CENTRE, ST_OVERFLOW, \
-    ST_MAX_POINTS, ST_SPRING_ENERGY = range(STATS_SIZE)
+    ST_MAX_POINTS = range(STATS_SIZE)
 
 
 @njit(inline="always")
@@ -29,7 +32,7 @@ def note_overlap(stats, overlap, r_min, g):
 @njit(cache=True)
 def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_index, law, dt_hist,
                     h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
-                    force, torque, stats):
+                    force, torque, stats, energy):
     """Add the DEM contact force and torque on each owned grain; write its new history."""
     for a in range(n_own):
         for s in range(nbr_start[a], nbr_start[a + 1]):
@@ -57,15 +60,18 @@ def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_ind
             vn = rvx * nx + rvy * ny
             vt = (rvx * tx + rvy * ty) + spin_part
             c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
-            xi = recall(h_n, h_partner, h_point, h_xi, a, gid[b], -1) + vt * dt_hist
+            xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], -1)
             fn = normal_force(law, c_n, overlap, vn)
-            ft, xi = tangential_force(law, c_n, fn, xi, vt)
+            ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
             if not store(n_n, n_partner, n_point, n_xi, a, gid[b], -1, xi):
                 stats[ST_OVERFLOW] += 1
             force[a, 0] += -fn * nx + ft * tx
             force[a, 1] += -fn * ny + ft * ty
             torque[a] += lever_a * ft
             stats[ST_CONTACTS] += 1
-            # each pair is seen from both sides: half its spring energy on each
-            stats[ST_SPRING_ENERGY] += 0.25 * law[0] * overlap * overlap + 0.25 * law[1] * xi * xi
+            # each pair is seen from both sides: half its energy terms on each
+            loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
+            slides = sliding(law, c_n, fn, xi_old + vt * dt_hist, vt)
+            note_energy(energy, 0.5, 0.5 * law[LAW_KN] * overlap * overlap + 0.5 * law[LAW_KT] * xi * xi,
+                        normal_dashpot_power(law, fn, overlap, vn), 0.0 if slides else loss, loss if slides else 0.0)
             note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])

@@ -8,6 +8,8 @@ not seen this step is dropped, which is how histories are removed at separation.
 import numpy as np
 from numba import njit
 
+from .ledger import EN_SPRINGS_DROPPED, exact_add
+
 WALL_BOTTOM = -1
 WALL_TOP = -2
 
@@ -50,3 +52,21 @@ def store(n_n, n_partner, n_point, n_xi, a, partner, point, xi):
     n_xi[a, s] = xi
     n_n[a] = s + 1
     return True
+
+
+@njit(cache=True)
+def dropped_spring_energy(n, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, k_t, energy):
+    """Energy ledger: 1/2 k_t xi^2 of the springs in the old lists that the new lists no
+    longer hold (contacts that ended this step, their stored energy lost with them), into
+    energy[EN_SPRINGS_DROPPED]. Half for a grain partner (both grains of a DEM pair hold a
+    copy), all of it for a wall."""
+    for a in range(n):
+        for s in range(h_n[a]):
+            partner, point = h_partner[a, s], h_point[a, s]
+            kept = False
+            for r in range(n_n[a]):
+                if n_partner[a, r] == partner and n_point[a, r] == point:
+                    kept = True
+                    break
+            if not kept:
+                exact_add(energy, EN_SPRINGS_DROPPED, (0.5 if partner >= 0 else 1.0) * 0.5 * k_t * h_xi[a, s] * h_xi[a, s])

@@ -59,6 +59,28 @@ def tangential_force(law, c_n, fn, xi, vt):
 
 
 @njit(inline="always")
+def sliding(law, c_n, fn, xi, vt):
+    """True when the tangential force sits at its Coulomb cap (the test of tangential_force)."""
+    return abs(law[LAW_KT] * xi + law[LAW_CT_RATIO] * c_n * vt) > law[LAW_MU] * abs(fn)
+
+
+@njit(inline="always")
+def normal_dashpot_power(law, fn, dx, vn):
+    """Power the normal dashpot takes out of a contact (energy ledger): (F_n - k_n dx) v_n,
+    C_n v_n^2 unclipped, and what it really takes when the tensile force is clipped."""
+    return (fn - law[LAW_KN] * dx) * vn
+
+
+@njit(inline="always")
+def tangential_loss(law, ft, vt, dt, xi_old, xi):
+    """Energy the tangential force took from the relative motion in a step of dt and the
+    spring did not keep (energy ledger): -F_t v_t dt - k_t (xi^2 - xi_old^2)/2. About
+    C_t v_t^2 dt while sticking; the slip work mu|F_n||v_t| dt while sliding, negative
+    when a reset to the Coulomb limit loads the spring beyond its stick displacement."""
+    return -ft * vt * dt - 0.5 * law[LAW_KT] * (xi * xi - xi_old * xi_old)
+
+
+@njit(inline="always")
 def reduced_mass(ma, mb):
     if not math.isfinite(mb):
         return ma

@@ -8,15 +8,17 @@ import math
 from numba import njit
 
 from .dem import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, note_overlap
+from .ledger import EN_WALL_POWER, exact_add, note_energy
 from .history import recall, store
-from .law import damping_n, normal_force, tangential_force
+from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, sliding, tangential_force,
+                  tangential_loss)
 from .surface import arc_range, chord_normal
 
 
 @njit(cache=True)
 def dem_wall_forces(n_own, pos, vel, spin, radius, mass, gid, walls, law, dt_hist,
                     h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
-                    force, torque, wall_force, stats):
+                    force, torque, wall_force, stats, energy):
     """Add wall contact forces on owned grains; wall_force[k] receives the reaction on wall k."""
     for a in range(n_own):
         for w in range(walls.shape[0]):
@@ -34,17 +36,23 @@ def dem_wall_forces(n_own, pos, vel, spin, radius, mass, gid, walls, law, dt_his
             vt = rvx * tx
             c_n = damping_n(law, mass[a])
             partner = -1 - w
-            xi = recall(h_n, h_partner, h_point, h_xi, a, partner, -1) + vt * dt_hist
+            xi_old = recall(h_n, h_partner, h_point, h_xi, a, partner, -1)
             fn = normal_force(law, c_n, overlap, vn)
-            ft, xi = tangential_force(law, c_n, fn, xi, vt)
+            ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
             if not store(n_n, n_partner, n_point, n_xi, a, partner, -1, xi):
                 stats[ST_OVERFLOW] += 1
+            # the wall computes nothing: the whole contact's energy terms go to the grain
+            loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
+            slides = sliding(law, c_n, fn, xi_old + vt * dt_hist, vt)
+            note_energy(energy, 1.0, 0.5 * law[LAW_KN] * overlap * overlap + 0.5 * law[LAW_KT] * xi * xi,
+                        normal_dashpot_power(law, fn, overlap, vn), 0.0 if slides else loss, loss if slides else 0.0)
             fx, fy = ft * tx, -fn * ny
             force[a, 0] += fx
             force[a, 1] += fy
             torque[a] += lever * ft
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
+            exact_add(energy, EN_WALL_POWER, fx * u_w)  # the wall's power on the grain
             stats[ST_CONTACTS] += 1
             note_overlap(stats, overlap, radius[a], gid[a])
 
@@ -52,7 +60,7 @@ def dem_wall_forces(n_own, pos, vel, spin, radius, mass, gid, walls, law, dt_his
 @njit(cache=True)
 def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, walls, law, q, dt_hist,
                       h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
-                      force, torque, contact_points, wall_force, stats):
+                      force, torque, contact_points, wall_force, stats, energy):
     """Each surface point beyond a wall line is a contacting point with dx = its penetration,
     the wall's normal and alpha = dx^q, aggregated like a grain pair."""
     n_p = points.shape[1]
@@ -74,6 +82,10 @@ def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, w
             sum_fx = 0.0
             sum_fy = 0.0
             sum_mo = 0.0
+            sum_u = 0.0  # energy ledger: alpha-weighted like the force (see dcdem.py)
+            sum_p = 0.0
+            sum_r = 0.0
+            sum_s = 0.0
             n_contact = 0
             for k in range(k_lo, k_hi + 1):
                 i = k % n_p
@@ -88,15 +100,22 @@ def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, w
                 rvy = vel[a, 1] + spin[a] * (rix - xa)
                 vn = rvy * ny
                 vt = rvx * tx
-                xi = recall(h_n, h_partner, h_point, h_xi, a, partner, i) + vt * dt_hist
+                xi_old = recall(h_n, h_partner, h_point, h_xi, a, partner, i)
                 fn = normal_force(law, c_n, dx, vn)
-                ft, xi = tangential_force(law, c_n, fn, xi, vt)
+                ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
                 if not store(n_n, n_partner, n_point, n_xi, a, partner, i, xi):
                     stats[ST_OVERFLOW] += 1
                 sum_al += al
                 sum_fx += al * ft * tx
                 sum_fy += al * (-fn * ny)
                 sum_mo += al * radius[a] * ft
+                sum_u += al * (0.5 * law[LAW_KN] * dx * dx + 0.5 * law[LAW_KT] * xi * xi)
+                sum_p += al * normal_dashpot_power(law, fn, dx, vn)
+                loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
+                if sliding(law, c_n, fn, xi_old + vt * dt_hist, vt):
+                    sum_s += al * loss
+                else:
+                    sum_r += al * loss
                 n_contact += 1
             if n_contact == 0:
                 continue
@@ -104,8 +123,10 @@ def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, w
             force[a, 0] += fx
             force[a, 1] += fy
             torque[a] += sum_mo / sum_al
+            note_energy(energy, 1.0, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
+            exact_add(energy, EN_WALL_POWER, fx * u_w)  # the wall's power on the grain
             contact_points[a] += n_contact
             stats[ST_CONTACTS] += 1
             stats[ST_POINTS] += n_contact

@@ -14,6 +14,10 @@ import importlib
 # name -> (module, one-line help). Add a study by adding a line.
 STUDIES = {
     "paper": ("pdcdem.studies.paper", "reproduce the paper: impacts and shear cell, DEM vs DCDEM -> docs/paper/"),
+    "accuracy": ("pdcdem.studies.accuracy", "error against run time (work-precision), convergence orders, energy "
+                 "ledger -> docs/accuracy/"),
+    "stability": ("pdcdem.studies.stability", "stiff springs, critical time step, extreme cases, guard cost "
+                  "-> docs/stability/"),
 }
 
 

@@ -1,0 +1,92 @@
+"""Energy ledger terms of one step, summed exactly so the books do not depend on the ranks.
+
+A float sum depends on its order, and the order of the owned grains (and so of the terms)
+differs between a 1-rank and a 2-rank run. Every term therefore goes into an integer
+accumulator, one row per ledger term: the double x = m 2^e (m a 53-bit integer) is added
+as 32-bit pieces to int64 bins of fixed binary weight 2^(32 b + E_LOW). Integer addition
+is exact and associative, so the bins, their sum over ranks (an integer reduction) and the
+double read back from them are the same bits however the terms were split and ordered.
+A bin takes 2^31 additions before it can overflow: far more than the terms of one step.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+# rows of the accumulator: the contact kernels' terms (spring energy [J] and normal dashpot
+# power [W] now; energy the tangential forces took this step [J] in sticking contacts and in
+# sliding ones, and minus the negative part of the latter; tangential spring energy lost with
+# contacts that ended [J]), then the guard's grain sums (kinetic energy [J], power of all
+# forces [W]) and the power of the walls on the grains [W] (analysis/energy.py uses them)
+EN_SPRING, EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, \
+    EN_KINETIC, EN_POWER, EN_WALL_POWER = range(9)
+ENERGY_TERMS = 9
+
+E_LOW = -1152            # weight of bin 0: below the smallest subnormal, 2^-1074 = 2^(-1127 + 53)
+BINS = 70                # up to 2^(32 * 70 - 1152) = 2^1088, above the largest double
+_MASK = (1 << 32) - 1
+
+
+def accumulator() -> np.ndarray:
+    return np.zeros((ENERGY_TERMS, BINS), np.int64)
+
+
+@njit(inline="always")
+def _add_piece(acc, row, b, piece, sign):
+    acc[row, b] += sign * (piece & _MASK)
+    acc[row, b + 1] += sign * (piece >> 32)
+
+
+@njit(inline="always")
+def exact_add(acc, row, x):
+    """acc[row] += x, exactly. Non-finite x is left out (the guard stops on it anyway)."""
+    if x == 0.0 or not math.isfinite(x):
+        return
+    f, e = math.frexp(abs(x))  # abs(x) = f 2^e, 0.5 <= f < 1
+    m = np.int64(math.ldexp(f, 53))  # exact: 53-bit integer
+    k = e - 53 - E_LOW  # abs(x) = m 2^(k + E_LOW)
+    b, r = k >> 5, k & 31
+    sign = np.int64(1) if x > 0.0 else np.int64(-1)
+    _add_piece(acc, row, b, (m & _MASK) << r, sign)       # < 2^63
+    _add_piece(acc, row, b + 1, (m >> 32) << r, sign)     # < 2^52
+
+
+@njit(inline="always")
+def _normalise(acc, row):
+    """Carry upwards until every bin but the top one is in [0, 2^32): the value's sign is
+    then the top bin's."""
+    for b in range(acc.shape[1] - 1):
+        carry = acc[row, b] >> 32  # floor division
+        acc[row, b] -= carry << 32
+        acc[row, b + 1] += carry
+
+
+@njit(cache=True)
+def read_back(acc, out):
+    """out[row] = the double nearest the value of acc[row], which depends on the bins'
+    values only (acc is normalised in place; a negative value is read as minus its
+    magnitude, so no bin weight beyond the value's own enters the sum)."""
+    for row in range(acc.shape[0]):
+        _normalise(acc, row)
+        sign = 1.0
+        if acc[row, acc.shape[1] - 1] < 0:
+            sign = -1.0
+            for b in range(acc.shape[1]):
+                acc[row, b] = -acc[row, b]
+            _normalise(acc, row)
+        total = 0.0
+        for b in range(acc.shape[1] - 1, -1, -1):  # the largest weights first
+            if acc[row, b] != 0:
+                total += math.ldexp(float(acc[row, b]), 32 * b + E_LOW)
+        out[row] = sign * total
+
+
+@njit(inline="always")
+def note_energy(acc, share, spring, power, stick, slip):
+    """One contact's ledger terms (a grain pair is seen from both sides: share 1/2 each)."""
+    exact_add(acc, EN_SPRING, share * spring)
+    exact_add(acc, EN_DASHPOT_POWER, share * power)
+    exact_add(acc, EN_STICK_LOSS, share * stick)
+    exact_add(acc, EN_FRICTION_WORK, share * slip)
+    if slip < 0.0:
+        exact_add(acc, EN_FRICTION_GAIN, -share * slip)

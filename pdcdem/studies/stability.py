@@ -1,0 +1,786 @@
+"""Numerical stability on stiff and extreme cases, and the cost of the in-run guards (issue 6).
+
+    python -m pdcdem study stability [--quick] [-o docs/stability]
+
+- Stiff: k_n from 1e4 to 1e10 N/m, dt from steps_per_collision: an elastic grain bounces
+  between two walls 100 times; the energy after the last bounce against the first.
+- Critical step: persistent contacts (a grain squeezed between two walls, without and with
+  sticking friction; a hexagonal pack with 6 neighbours per grain under wall compression)
+  run at a bisected dt until the kinetic energy grows 100-fold or the guard stops them. The measured
+  blow-up dt is compared with the linear stability limit of the very scheme the code runs
+  (spectral radius of its one-step map for the linearised contact springs and dashpots),
+  with the pair limit 2/omega_0 of SPEC 4 and with the code's refusal threshold.
+- Extreme cases: each must end physical or with a named refusal, never NaN or a hang.
+- Guard cost: step time with the guards against the same run whose guard only reduces the
+  statistics the progress line needs (median of interleaved repeats; 1 and 2 ranks).
+Runs are in this process on one rank, except the 2-rank cases (strip edge, seams, guard
+cost), which are launched with the MPI launcher as `python -m pdcdem.studies.stability
+--worker ...` and compared with the 1-rank run bit for bit.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..physics.ledger import EN_KINETIC
+from .accuracy import ROOT, header
+
+R = 0.02  # grain radius of the synthetic configurations (the shear cell's)
+
+
+# ------------------------------------------------------------------ building runs
+def scene(name="shear_cell", **keys):
+    from .. import scene as scn
+    return scn.load(name).with_values(output__progress=False, **keys)
+
+
+def given_state(s, pos, vel, radius, spin=None, comm=None):
+    """A Simulation of scene s started from the given grain state instead of its initial.kind
+    (no overlap check: compressed packs start overlapping on purpose)."""
+    from mpi4py import MPI
+
+    from ..simulation import Simulation
+
+    class Given(Simulation):
+        def _initial_state(self):
+            return (np.array(pos, float), np.array(vel, float), np.array(radius, float))
+
+    sim = Given(s, comm or MPI.COMM_SELF)
+    if spin is not None:
+        sim.grains.spin[:] = np.asarray(spin, float)[sim.grains.gid]
+        sim.compute_forces(0.0)
+        sim._guard()
+        sim.ledger.rows.clear()
+        sim.ledger.start(sim)
+    return sim
+
+
+@contextlib.contextmanager
+def no_refusal():
+    """Let a study run beyond the code's dt refusal (to find where the schemes really fail)."""
+    from .. import simulation
+    keep = simulation.DT_SAFETY
+    simulation.DT_SAFETY = math.inf
+    try:
+        yield
+    finally:
+        simulation.DT_SAFETY = keep
+
+
+def disk_mass(radius, rho=1000.0):
+    m = rho * math.pi * radius ** 2
+    return m, 0.5 * m * radius ** 2
+
+
+# ------------------------------------------------------------------ stiff
+class ContactCounter:
+    """Recorder: counts contact onsets (steps where contacts appear after a step without)."""
+
+    def __init__(self):
+        self.onsets, self.touching = 0, False
+
+    def start(self, sim):
+        self.touching = sim.stats[2] > 0
+
+    def after_step(self, sim):
+        touching = sim.stats[2] > 0  # ST_CONTACTS
+        self.onsets += touching and not self.touching
+        self.touching = touching
+
+    def finish(self, sim):
+        pass
+
+
+def stiff_bounce(k_n: float, method="dem", integrator="velocity_verlet", spc=1000.0, collisions=100,
+                 overlap=0.05) -> dict:
+    """One elastic frictionless grain bouncing between two walls `collisions` times; the
+    speed gives a peak overlap of `overlap` R whatever k_n, the flight between walls lasts
+    t_c/pi (incommensurate with the contact, so the bounces do not all fall on the same phase
+    of the step grid). Energy: the kinetic energy in flight after the last bounce."""
+    from ..simulation import SimulationError, contact_time
+    m, _ = disk_mass(R)
+    v = overlap * R * math.sqrt(k_n / m)
+    t_c = contact_time(k_n, 1.0, m)
+    gap = v * t_c / math.pi
+    ly = 2 * R + gap
+    t_end = collisions * (t_c + gap / v)
+    s = scene(scene__method=method, contact__k_n=k_n, contact__e_n=1.0, contact__mu=0.0, time__integrator=integrator,
+              time__steps_per_collision=spc, time__t_end=t_end, domain__length_x=0.2, domain__length_y=ly,
+              domain__wall_velocity_bottom=0.0, domain__wall_velocity_top=0.0, grains__count=1, dcdem__points=90)
+    out = {"k_n": k_n, "method": method, "integrator": integrator, "spc": spc, "speed": v}
+    try:
+        sim = given_state(s, [[0.1, R + 0.5 * gap]], [[0.0, v]], [R])
+        count = ContactCounter()
+        sim.add_recorder(count)
+        e0 = sim.kinetic_energy()
+        sim.run(progress=False)
+        while count.onsets < collisions or count.touching:  # to the flight after bounce `collisions`
+            sim.run(1, progress=False)
+        out.update(ok=True, dt=sim.dt, steps=sim.step_count, energy_error=sim.kinetic_energy() / e0 - 1.0,
+                   ledger=sim.ledger.summary()["max_relative_error"], bounces=count.onsets)
+    except SimulationError as e:
+        out.update(ok=False, error=str(e))
+    return out
+
+
+# ------------------------------------------------------------------ critical step: configurations
+def squeezed_grain(squeeze=0.01):
+    """One grain between two walls 2R(1 - squeeze) apart: two persistent wall contacts."""
+    ly = 2 * R * (1 - squeeze)
+    return dict(pos=[[0.1, 0.5 * ly]], radius=[R], length_x=0.2, length_y=ly)
+
+
+def hex_pack(n_cols=10, n_rows=8, strain=0.005):
+    """Hexagonal pack, spacing d = 2R(1 - strain), each inner grain touching 6 neighbours, rows
+    pressed between two walls with the overlap that balances the pack (sqrt(3) times the
+    grain-grain overlap), periodic in x."""
+    d = 2 * R * (1 - strain)
+    h = d * math.sqrt(3) / 2
+    dw = math.sqrt(3) * (2 * R - d)
+    pos = [[(i + 0.5 * (j % 2)) * d, R - dw + j * h] for j in range(n_rows) for i in range(n_cols)]
+    ly = R - dw + (n_rows - 1) * h + R - dw
+    return dict(pos=pos, radius=[R] * len(pos), length_x=n_cols * d, length_y=ly)
+
+
+def config_scene(cfg, method, integrator, e_n, mu, dt, n_steps, points=90):
+    return scene(scene__method=method, contact__e_n=e_n, contact__mu=mu, time__integrator=integrator, time__dt=dt,
+                 time__t_end=n_steps * dt * (1 - 1e-9), domain__length_x=cfg["length_x"],
+                 domain__length_y=cfg["length_y"], domain__wall_velocity_bottom=0.0, domain__wall_velocity_top=0.0,
+                 grains__count=len(cfg["pos"]), guards__max_overlap_fraction=5.0, dcdem__points=points)
+
+
+def perturbation(n, seed=3, scale=1e-4):
+    rng = np.random.default_rng(seed)
+    return scale * rng.standard_normal((n, 2)), scale / R * rng.standard_normal(n)
+
+
+BLOWUP_STEPS = 1500
+GROWTH = 100.0  # kinetic-energy growth that counts as a blow-up (a stable run stays below ~1)
+
+
+class PeakKinetic:
+    """Recorder: the largest kinetic energy seen at any step (the guard's reduced sum)."""
+
+    def __init__(self):
+        self.peak = 0.0
+
+    def start(self, sim):
+        self.peak = float(sim.energy[EN_KINETIC])
+
+    def after_step(self, sim):
+        self.peak = max(self.peak, float(sim.energy[EN_KINETIC]))
+
+    def finish(self, sim):
+        pass
+
+
+def peak_kinetic(cfg, method, integrator, e_n, mu, dt, t_run) -> float:
+    """Largest kinetic energy at any step of a run of t_run seconds from the perturbed
+    configuration (inf if a guard stops it: non-finite state, overlap)."""
+    from ..simulation import SimulationError
+    vel, spin = perturbation(len(cfg["pos"]))
+    n_steps = max(1, math.ceil(t_run / dt))
+    with no_refusal():
+        try:
+            sim = given_state(config_scene(cfg, method, integrator, e_n, mu, dt, n_steps), cfg["pos"], vel,
+                              cfg["radius"], spin)
+            peak = PeakKinetic()
+            sim.add_recorder(peak)
+            sim.run(progress=False)
+            return peak.peak
+        except SimulationError:
+            return math.inf
+
+
+def blows_up(cfg, method, integrator, e_n, mu, dt, t_run, reference) -> bool:
+    """True if the kinetic energy at some step of a t_run run at dt exceeds GROWTH times the
+    reference (the same run at a small dt): growth that a smaller dt does not show. Checked
+    every step: an unstable contact saturates, once the oscillation reaches the overlap (the
+    contact opens, the dashpots calm it) or the tangential force its Coulomb cap (the spin
+    then chatters from step to step at the cap, without end), so it need not end in NaN or a
+    guard stop. Against a reference rather than the start, since a DCDEM pack built from the
+    DEM equilibrium is not in equilibrium and moves whatever the dt."""
+    return not peak_kinetic(cfg, method, integrator, e_n, mu, dt, t_run) < GROWTH * reference
+
+
+def bisect_dt(pred, lo, hi, rel=2e-3):
+    """Smallest dt in [lo, hi] with pred(dt) True, to a relative tolerance (pred(lo) is False)."""
+    while hi / lo - 1 > rel:
+        mid = math.sqrt(lo * hi)
+        if pred(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
+# ------------------------------------------------------------------ critical step: linear analysis
+def linear_system(cfg, law_k_n, law_k_t, e_n, mu):
+    """The contact springs and dashpots linearised about the configuration (DEM contacts,
+    dofs x, y, theta per grain; walls are infinite masses): masses M, normal stiffness K_n,
+    damping C (normal and tangential dashpots) and the tangential slip operators G_t (one row
+    per sticking contact). The tangential springs are state of their own, xi += v_t dt, as in
+    the code, not functions of the positions: velocity Verlet integrates them with its
+    predicted velocity, so they drift from G_t x."""
+    from ..physics.law import damping_beta
+    pos, rad = np.asarray(cfg["pos"], float), np.asarray(cfg["radius"], float)
+    n = len(pos)
+    mass, inertia = disk_mass(rad)
+    M = np.zeros(3 * n)
+    M[0::3], M[1::3], M[2::3] = mass, mass, inertia
+    K, C = np.zeros((3 * n, 3 * n)), np.zeros((3 * n, 3 * n))
+    rows = []
+    beta = damping_beta(e_n)
+    ct = math.sqrt(law_k_t / law_k_n)
+    lx, ly = cfg["length_x"], cfg["length_y"]
+
+    def add(g_n, g_t, m_eff):
+        c_n = beta * math.sqrt(m_eff * law_k_n)
+        K[:] += law_k_n * np.outer(g_n, g_n)
+        C[:] += c_n * np.outer(g_n, g_n)
+        if mu > 0:
+            C[:] += ct * c_n * np.outer(g_t, g_t)
+            rows.append(g_t)
+
+    for a in range(n):
+        for b in range(a + 1, n):
+            e = pos[b] - pos[a]
+            e[0] -= lx * round(e[0] / lx)
+            d = math.hypot(*e)
+            ov = rad[a] + rad[b] - d
+            if ov <= 0:
+                continue
+            nv = e / d
+            tv = np.array([-nv[1], nv[0]])
+            g_n, g_t = np.zeros(3 * n), np.zeros(3 * n)
+            g_n[3 * a:3 * a + 2], g_n[3 * b:3 * b + 2] = nv, -nv
+            g_t[3 * a:3 * a + 2], g_t[3 * b:3 * b + 2] = tv, -tv
+            g_t[3 * a + 2], g_t[3 * b + 2] = rad[a] - 0.5 * ov, rad[b] - 0.5 * ov
+            add(g_n, g_t, mass[a] * mass[b] / (mass[a] + mass[b]))
+        for y_w, side in ((0.0, 1.0), (ly, -1.0)):
+            lever = (pos[a, 1] - y_w) * side
+            if lever >= rad[a]:
+                continue
+            nv = np.array([0.0, -side])
+            tv = np.array([-nv[1], nv[0]])
+            g_n, g_t = np.zeros(3 * n), np.zeros(3 * n)
+            g_n[3 * a:3 * a + 2] = nv
+            g_t[3 * a:3 * a + 2] = tv
+            g_t[3 * a + 2] = lever
+            add(g_n, g_t, mass[a])
+    G = np.array(rows).reshape(len(rows), 3 * n)
+    return {"M": M, "K": K, "C": C, "G": G, "k_t": law_k_t}
+
+
+def step_matrix(sys_, h, integrator):
+    """The code's one-step map (simulation.Simulation.step) for the linearised contacts,
+    m a = -K_n x - C v - k_t G^T xi, xi += h G v (v: the velocity the force kernel sees)."""
+    M, K, C, G, kt = sys_["M"], sys_["K"], sys_["C"], sys_["G"], sys_["k_t"]
+    A, B, S = K / M[:, None], C / M[:, None], kt * G.T / M[:, None]
+    n, m = len(M), len(G)
+    blocks = (n, n, m) if integrator == "semi_implicit_euler" else (n, n, m, n)
+    size = sum(blocks)
+    off = np.cumsum((0,) + blocks)
+    unit = [np.eye(size)[off[k]:off[k + 1]] for k in range(len(blocks))]
+    X, V, XI = unit[:3]
+    if integrator == "semi_implicit_euler":  # forces at (x, v, xi); v += h a; x += h v; xi += h G v
+        v1 = V + h * (-A @ X - B @ V - S @ XI)
+        x1 = X + h * v1
+        xi1 = XI + h * G @ v1
+        return np.vstack([x1, v1, xi1])
+    F = unit[3]  # velocity Verlet with the predicted velocity; f = the acceleration used last step
+    v_half = V + 0.5 * h * F
+    x1 = X + h * v_half
+    v_pred = v_half + 0.5 * h * F
+    xi1 = XI + h * G @ v_pred
+    f1 = -A @ x1 - B @ v_pred - S @ xi1
+    v1 = v_pred + 0.5 * h * (f1 - F)
+    return np.vstack([x1, v1, xi1, f1])
+
+
+def spectral_radius(sys_, h, integrator) -> float:
+    return float(np.max(np.abs(np.linalg.eigvals(step_matrix(sys_, h, integrator)))))
+
+
+def linear_limit(sys_, integrator, lo, hi, rho=1.0 + 1e-7) -> float:
+    """Smallest dt whose one-step map has a spectral radius above rho (1: the stability limit;
+    GROWTH**(1/(2n)): kinetic energy growth by GROWTH in n steps, the measured runs' criterion)."""
+    return bisect_dt(lambda h: spectral_radius(sys_, h, integrator) > rho, lo, hi, rel=1e-3)
+
+
+def critical_cases(quick: bool):
+    cases = [("grain between walls, mu = 0", squeezed_grain(), 0.0),
+             ("grain between walls, sticking (mu = 1)", squeezed_grain(), 1.0),
+             ("hexagonal pack 6x4, frictionless", hex_pack(6, 4), 0.0),
+             ("hexagonal pack 6x4, sticking (mu = 0.5)", hex_pack(6, 4), 0.5)]
+    out = []
+    from ..physics.law import damping_beta  # noqa: F401  (kernels imported below compile once)
+    s0 = scene()
+    k_n = s0["contact.k_n"]
+    k_t = k_n * 2 * (1 - s0["contact.poisson"]) / (2 - s0["contact.poisson"])
+    m, _ = disk_mass(R)
+    pair_limit = 2.0 / math.sqrt(k_n / (m / 2))  # SPEC 4: the lightest pair of two grains
+    for label, cfg, mu in cases:
+        n_grains = len(cfg["pos"])
+        m_eff = m if n_grains == 1 else m / 2  # what the code's refusal uses for this scene
+        code_limit = 2.0 / math.sqrt(k_n / m_eff)
+        from .. import simulation
+        refuse = simulation.DT_SAFETY * code_limit
+        for e_n in ((1.0, 0.8) if not quick else (0.8,)):
+            for integ in ("velocity_verlet", "semi_implicit_euler"):
+                lsys = linear_system(cfg, k_n, k_t, e_n, mu)
+                lin = linear_limit(lsys, integ, 0.05 * pair_limit, 3 * pair_limit)
+                lin_run = linear_limit(lsys, integ, 0.05 * pair_limit, 3 * pair_limit,
+                                       rho=GROWTH ** (1 / (2 * BLOWUP_STEPS)))
+                stiff = lsys["K"] + lsys["k_t"] * lsys["G"].T @ lsys["G"]
+                omega_max = math.sqrt(max(np.linalg.eigvals(stiff / lsys["M"][:, None]).real))
+                measured = {}
+                t_run = BLOWUP_STEPS * lin
+                for method in (("dem", "dcdem") if "pack" in label else ("dem",)):
+                    small = lin / (4 if method == "dem" else 10)
+                    ref = peak_kinetic(cfg, method, integ, e_n, mu, small, t_run)
+                    measured[method] = bisect_dt(lambda dt: blows_up(cfg, method, integ, e_n, mu, dt, t_run, ref),
+                                                 small, 4 * lin, rel=5e-3 if not quick else 2e-2)
+                out.append({"case": label, "e_n": e_n, "integrator": integ, "linear_limit": lin,
+                            "linear_at_run_criterion": lin_run,
+                            "undamped_2_over_omega_max": 2 / omega_max, "pair_limit": pair_limit,
+                            "refusal_dt": refuse, "measured": measured, "grains": n_grains})
+    return out
+
+
+# ------------------------------------------------------------------ extreme cases
+def impact(name="normal_impact", tail=0.3, **keys):
+    """An impact to the end of contact (t_end from the analytic t_c), with its diagnostics."""
+    from mpi4py import MPI
+
+    from ..analysis.impact import ImpactRecorder
+    from ..simulation import Simulation, contact_time
+    s = scene(name, **keys)
+    r1, r2 = s["initial.radii"]
+    m1, m2 = (s["grains.density"] * math.pi * r * r * s["grains.thickness"] for r in (r1, r2))
+    t_c = contact_time(s["contact.k_n"], s["contact.e_n"], m1 * m2 / (m1 + m2))
+    s = s.with_values(time__t_end=s["initial.gap"] / s["initial.normal_speed"] + (1 + tail) * t_c)
+    sim = Simulation(s, MPI.COMM_SELF)
+    rec = ImpactRecorder(1e9)
+    sim.add_recorder(rec)
+    e0 = sim.kinetic_energy()
+    sim.run()
+    tr = rec.traces()
+    g = rec.rows[0][1]
+    dt = sim.dt
+    # impulse asymmetry of the pair: |J_1 + J_2| / |J_2| (0 for DEM)
+    a = np.stack([r[1] for r in rec.rows])
+    j1, j2 = a[:, 0, 6:8].sum(0) * dt, a[:, 1, 6:8].sum(0) * dt
+    ft = float(np.max(np.abs(tr["tangential_force"])) / max(float(np.max(tr["normal_force"])), 1e-300))
+    return {"summary": rec.summary, "energy_ratio": sim.kinetic_energy() / e0, "finite": bool(np.isfinite(a).all()),
+            "tangential_ratio": ft,
+            "impulse_asymmetry": float(np.linalg.norm(j1 + j2) / max(np.linalg.norm(j2), 1e-300)),
+            "ledger": sim.ledger.summary()["relative_error"], "contact_over": bool(np.abs(tr["normal_force"][-1]) == 0),
+            "mass": (g[0, 11], g[1, 11]), "radii": (g[0, 10], g[1, 10])}
+
+
+def _refused(fn, must):
+    """Run fn; a SimulationError/SceneError whose message names every word of `must` passes."""
+    from ..scene import SceneError
+    from ..simulation import SimulationError
+    try:
+        fn()
+    except (SimulationError, SceneError) as e:
+        msg = str(e)
+        return all(w in msg for w in must), f"refused: {msg}"
+    return False, "ran to the end (no refusal)"
+
+
+def extreme_cases(quick: bool, log=print) -> list[dict]:
+    rows = []
+
+    def add(case, expected, run):
+        t0 = time.perf_counter()
+        try:
+            ok, observed = run()
+        except Exception as e:  # an unexpected exception is a failure of the case, not of the study
+            ok, observed = False, f"{type(e).__name__}: {e}"
+        rows.append({"case": case, "expected": expected, "observed": observed, "pass": bool(ok),
+                     "seconds": time.perf_counter() - t0})
+        log(f"  {'pass' if ok else 'FAIL'}  {case}: {observed[:150]}")
+
+    methods = ("dem", "dcdem")
+    for m in methods:
+        add(f"head-on at 100 m/s, {m.upper()}", "refused by the overlap guard (0.2 R) naming grain, step, cause",
+            lambda m=m: _refused(lambda: impact(scene__method=m, initial__normal_speed=100.0),
+                                 ["grain", "step", "overlaps", "max_overlap_fraction"]))
+
+    def physical(r, e_target=None, e_tol=None, gain_tol=1e-3, asym_tol=1e-2, extra=None):
+        s = r["summary"]
+        checks = [r["finite"], r["contact_over"], r["energy_ratio"] <= 1 + gain_tol, r["impulse_asymmetry"] <= asym_tol]
+        text = (f"e = {s['restitution']:.4g}, KE after/before = {r['energy_ratio']:.6f}, impulse asymmetry "
+                f"{r['impulse_asymmetry']:.1e}, energy ledger {r['ledger']:+.1e}")
+        if e_target is not None:
+            checks.append(abs(s["restitution"] - e_target) <= e_tol)
+        if extra is not None:
+            ok, more = extra(r)
+            checks.append(ok)
+            text += "; " + more
+        return all(checks), text
+
+    for m in methods:
+        add(f"grazing 89 deg, {m.upper()}", "finite, energy kept (e_n = 1, KE gain < 1e-3), grains pass",
+            lambda m=m: physical(impact("oblique_impact", scene__method=m, initial__impact_angle=89.0)))
+    for m in methods:
+        def mu0(r):
+            ft, w = r["tangential_ratio"], abs(r["summary"]["spin_1"])
+            return ft < 1e-12 and w < 1e-12, f"max |F_t| / max F_n = {ft:.1e} (F_t across the line of centres), spin {w:.1e}"
+        add(f"mu = 0 (oblique 10 deg), {m.upper()}", "no spin, no force across the line of centres, KE kept",
+            lambda m=m: physical(impact("oblique_impact", scene__method=m, contact__mu=0.0), extra=mu0))
+    for m in methods:
+        add(f"mu = 10 (sticking), {m.upper()}", "finite, KE after <= before (spring energy lost at separation)",
+            lambda m=m: physical(impact("oblique_impact", scene__method=m, contact__mu=10.0)))
+    for m in methods:
+        add(f"e_n = 1, {m.upper()}", "e = 1 within 1e-3", lambda m=m: physical(
+            impact(scene__method=m, contact__e_n=1.0), e_target=1.0, e_tol=1e-3))
+        add(f"e_n = 0.01, {m.upper()}", "e = 0.01 within 5e-4 (abs.)", lambda m=m: physical(
+            impact(scene__method=m, contact__e_n=0.01), e_target=0.01, e_tol=5e-4))
+    for m in methods:
+        add(f"radius ratio 1:20 (small grain moving), {m.upper()}", "e = 1 within 1e-3, momentum kept",
+            lambda m=m: physical(impact(scene__method=m, contact__e_n=1.0, initial__radii=[0.0025, 0.05], tail=1.0),
+                                 e_target=1.0, e_tol=1e-3))
+    add("coincident surface points (gap 0, point facing point), DCDEM Np = 40", "finite, e = 1 within 1e-2",
+        lambda: physical(impact(scene__method="dcdem", dcdem__points=40, initial__gap=0.0), e_target=1.0, e_tol=1e-2))
+    add("vertical tangents (contact at the points with vertical chords), DCDEM Np = 50",
+        "finite, e and peak force within 1% of DEM", lambda: _vertical_tangents(physical))
+    add("Np = 3, DCDEM", "refused: points farther apart than the radius",
+        lambda: _refused(lambda: impact(scene__method="dcdem", dcdem__points=3), ["dcdem.points", "radius"]))
+    add("Np = 2000, DCDEM (overlap 0.3 mm > ds = 0.16 mm)", "lost-centre warning, then physical (e = 1 within 2e-3)",
+        lambda: physical(impact(scene__method="dcdem", dcdem__points=2000, tail=3.0), e_target=1.0, e_tol=2e-3))
+    for m in methods:
+        add(f"dense hexagonal pack, 6 neighbours per grain, wall compression, {m.upper()}",
+            "finite, overlaps bounded, kinetic energy decays (e_n = 0.8)", lambda m=m: _dense_pack(m, quick))
+    for where in ("strip edge", "periodic seam", "Lees-Edwards seam"):
+        add(f"grains exactly on the {where}", "finite, momentum balanced, 1 rank = 2 ranks bit for bit",
+            lambda where=where: _seam_case(where))
+    return rows
+
+
+def _vertical_tangents(physical):
+    dc = impact(scene__method="dcdem", dcdem__points=50, contact__e_n=0.8)
+    dem = impact(scene__method="dem", contact__e_n=0.8)
+    de = abs(dc["summary"]["restitution"] / dem["summary"]["restitution"] - 1)
+    df = abs(dc["summary"]["peak_normal_force"] / dem["summary"]["peak_normal_force"] - 1)
+    ok, text = physical(dc)
+    return ok and de < 1e-2 and df < 1e-2, f"{text}; vs DEM: e {de:.1e}, peak force {df:.1e}"
+
+
+def _dense_pack(method, quick):
+    from ..simulation import SimulationError
+    cfg = hex_pack()
+    vel, spin = perturbation(len(cfg["pos"]), scale=1e-3)
+    s0 = scene()
+    m, _ = disk_mass(R)
+    from ..simulation import contact_time
+    dt = contact_time(s0["contact.k_n"], 0.8, m / 2) / 15.0
+    n = 1500 if quick else 6000
+    try:
+        sim = given_state(config_scene(cfg, method, "velocity_verlet", 0.8, 0.5, dt, n), cfg["pos"], vel,
+                          cfg["radius"], spin)
+        k = [sim.kinetic_energy()]
+        max_ov = 0.0
+        for _ in range(10):
+            sim.run(n // 10, progress=False)
+            k.append(sim.kinetic_energy())
+            max_ov = max(max_ov, sim.stats[0])
+    except SimulationError as e:
+        return False, f"stopped: {e}"
+    y = sim.global_rows(("gid", "pos"))["pos"][:, 1]
+    inside = bool(np.all((y > 0) & (y < cfg["length_y"])))
+    ok = np.isfinite(k).all() and k[-1] < k[0] and max_ov < 0.05 and inside
+    return ok, (f"{n} steps at 15 steps/collision: KE {k[0]:.2e} -> {k[-1]:.2e} J, max overlap {max_ov:.3f} R, "
+                f"grains inside: {inside}, energy ledger {sim.ledger.summary()['relative_error']:+.1e}")
+
+
+# ------------------------------------------------------------------ seam cases (1 and 2 ranks)
+def seam_configuration(where: str, method: str = "dem"):
+    """Grains exactly on a strip edge (y = L_y/2, the edge of 2 equal strips), on the periodic
+    x seam (x = 0) or on the Lees-Edwards seam (y = 0), each pressed against neighbours across it."""
+    ly, lx = 0.4, 0.4
+    d = 2 * R * 0.99
+    if where == "strip edge":
+        pos = [[0.2, 0.5 * ly], [0.2, 0.5 * ly + d], [0.2, 0.5 * ly - d], [0.2 + d, 0.5 * ly]]
+        keys = {}
+    elif where == "periodic seam":
+        pos = [[0.0, 0.2], [lx - d, 0.2], [d, 0.2], [0.0, 0.2 + d]]
+        keys = {}
+    else:
+        pos = [[0.2, 0.0], [0.2, ly - d], [0.2, d], [0.2 + d, 0.0]]
+        keys = {"domain__y_boundary": "lees_edwards", "domain__shear_rate": 1.0}
+    vel = [[-0.3, -0.3], [-0.03, 0.01], [0.0, 0.04], [0.02, 0.0]]  # grain 0 leaves across the seam
+    s = scene(scene__method=method, dcdem__points=60, contact__e_n=0.8, contact__mu=0.5, time__t_end=0.05,
+              domain__length_x=lx, domain__length_y=ly, domain__wall_velocity_bottom=0.0,
+              domain__wall_velocity_top=0.0, grains__count=len(pos), **keys)
+    return s, pos, vel
+
+
+def seam_run(where: str, comm=None) -> dict:
+    where, method = where.split(":")
+    s, pos, vel = seam_configuration(where, method)
+    sim = given_state(s, pos, vel, [R] * len(pos), comm=comm)
+    p0 = sim.momentum()
+    sim.run()
+    rows = sim.global_rows(("gid", "pos", "vel", "spin"))
+    le = float(sim.strips.sum([sim.strips.le_momentum])[0])
+    p1 = sim.momentum()
+    n = int(sim.strips.sum([len(sim.grains)])[0])
+    counters = {k: int(sim.strips.sum([v])[0]) for k, v in sim.strips.counters.items()}
+    if rows is None:
+        return {}
+    return {"pos": rows["pos"].tolist(), "vel": rows["vel"].tolist(), "spin": rows["spin"].tolist(), "n": n,
+            "dp": (p1[:2] - p0[:2] - [le, 0.0]).tolist(), "p0": p0.tolist(),
+            "folds": counters, "ledger": sim.ledger.summary()["relative_error"]}
+
+
+def mpi_worker(task: str, arg: str, out: str):
+    """Entry point of the 2-rank runs (python -m pdcdem.studies.stability --worker ...)."""
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    if task == "seam":
+        res = seam_run(arg, comm)
+    else:
+        res = guard_timing(arg, comm, int(os.environ.get("PDCDEM_BENCH_STEPS", "400")))
+    if comm.Get_rank() == 0:
+        Path(out).write_text(json.dumps(res))
+
+
+def launch_2_ranks(task: str, arg: str, timeout=900) -> dict:
+    from .runner import launcher
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "out.json"
+        args = launcher() + ["-n", "2", sys.executable, "-m", "pdcdem.studies.stability", "--worker", task, arg, str(out)]
+        env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1",
+                   PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+        r = subprocess.run(args, capture_output=True, text=True, env=env, timeout=timeout, cwd=ROOT)
+        if r.returncode != 0:
+            raise RuntimeError(f"{shlex.join(args)} failed ({r.returncode}): {r.stderr[-800:]}")
+        return json.loads(out.read_text())
+
+
+def _seam_case(where: str):
+    """DEM (momentum must balance to round-off: no force lost or doubled across the seam) and
+    DCDEM (surface points in the halo), each on 1 and 2 ranks."""
+    ok, text = True, []
+    for method in ("dem", "dcdem"):
+        one = seam_run(f"{where}:{method}")
+        two = launch_2_ranks("seam", f"{where}:{method}")
+        same = all(np.array_equal(np.array(one[k]), np.array(two[k])) for k in ("pos", "vel", "spin"))
+        finite = bool(np.isfinite(np.array(one["pos"])).all())
+        dp = float(np.max(np.abs(one["dp"]))) / max(float(np.max(np.abs(one["p0"]))), 1e-300)
+        crossed = {k: v for k, v in two["folds"].items() if v}
+        ok &= same and finite and one["n"] == 4 and two["n"] == 4 and (dp < 1e-12 if method == "dem" else True)
+        text.append(f"{method.upper()}: 1 rank = 2 ranks bit for bit {same}, grains kept {one['n']}/{two['n']}, "
+                    f"momentum change (seam jump accounted) {dp:.1e} of |p0|, 2-rank crossings {crossed or 'none'}")
+    return ok, "; ".join(text)
+
+
+# ------------------------------------------------------------------ guard cost
+def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> dict:
+    """Median step time with the guard and with a stub that only reduces the statistics (what
+    the progress line needs without any check), in interleaved rounds on the same run."""
+    from mpi4py import MPI
+
+    from ..simulation import Simulation
+    comm = comm or MPI.COMM_SELF
+    method = "dcdem" if "dcdem" in name else "dem"
+    base = "shear_cell" if "shear" in name else "normal_impact"
+    keys = dict(scene__method=method, time__t_end=1e3)
+    sim = Simulation(scene(base, **keys), comm)
+    sim.run(20, progress=False)  # compile
+    real = sim._guard
+
+    def stub():
+        sim.stats = sim.strips.sum(sim._stats_local)
+
+    times = {"guard": [], "stub": [], "no_ledger": []}
+    guard_own = []
+    for _ in range(rounds):
+        for kind in ("guard", "stub", "no_ledger"):
+            sim._guard = real if kind != "stub" else stub
+            if kind == "no_ledger":
+                sim.recorders.remove(sim.ledger)
+            g0 = sim.timers["guard"]
+            comm.Barrier()
+            t0 = time.perf_counter()
+            sim.run(n_steps, progress=False)
+            t = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
+            times[kind].append(t / n_steps)
+            if kind == "no_ledger":
+                sim.recorders.insert(0, sim.ledger)
+                sim.ledger.last_step = None  # it missed steps: it starts its books again
+            if kind == "guard":
+                guard_own.append(comm.allreduce((sim.timers["guard"] - g0) / n_steps, op=MPI.MAX))
+    sim._guard = real
+    g, s, nl = (statistics.median(times[k]) for k in ("guard", "stub", "no_ledger"))
+    return {"case": name, "ranks": comm.Get_size(), "step_guard": g, "step_stub": s, "step_no_ledger": nl,
+            "guard_call": statistics.median(guard_own), "overhead": (g - s) / g, "ledger_overhead": (g - nl) / g}
+
+
+# ------------------------------------------------------------------ the study
+def study(quick: bool, log=print) -> dict:
+    res = {}
+    ks = (1e4, 1e6, 1e8, 1e10) if quick else (1e4, 1e5, 1e6, 1e7, 1e8, 1e9, 1e10)
+    log("stiff springs: 100 elastic bounces between walls")
+    res["stiff"] = []
+    for k in ks:
+        for method in ("dem", "dcdem"):
+            r = stiff_bounce(k, method, "velocity_verlet", spc=200.0, collisions=100)
+            res["stiff"].append(r)
+            log(f"  k_n = {k:.0e} {method}: {r.get('energy_error', r.get('error'))}")
+    res["stiff_spc"] = [stiff_bounce(1e6, m, i, spc=s, collisions=100)
+                        for m in ("dem", "dcdem") for i in ("velocity_verlet", "semi_implicit_euler")
+                        for s in ((50, 200) if quick else (50, 200, 1000))]
+    log("critical time step")
+    res["critical"] = critical_cases(quick)
+    for c in res["critical"]:
+        log(f"  {c['case']} e_n={c['e_n']} {c['integrator']}: linear {c['linear_limit']:.4g}, measured "
+            f"{c['measured']}, refusal {c['refusal_dt']:.4g}")
+    log("extreme cases")
+    res["extreme"] = extreme_cases(quick, log)
+    log("guard cost")
+    res["guard"] = []
+    for name in ("normal_impact_dem", "shear_dem", "shear_dcdem"):
+        res["guard"].append(guard_timing(name, n_steps=200 if quick else 500, rounds=3 if quick else 5))
+    for name in ("shear_dem", "shear_dcdem"):
+        try:
+            os.environ["PDCDEM_BENCH_STEPS"] = "200" if quick else "500"
+            res["guard"].append(launch_2_ranks("guard", name))
+        except Exception as e:  # no launcher: say so in the report
+            res["guard"].append({"case": name, "ranks": 2, "error": str(e)})
+    for g in res["guard"]:
+        log(f"  {g}")
+    return res
+
+
+def write_report(res: dict, out: Path, command: str, elapsed: float):
+    out.mkdir(parents=True, exist_ok=True)
+    from .. import simulation
+    t = [header("Numerical stability: stiff springs, critical time step, extreme cases, guards", command,
+                res.get("load_start"))]
+    t.append(f"Study run time {elapsed / 60:.1f} min. Raw numbers: `results.json`.\n\n")
+    t.append("## Stiff springs\n\nOne elastic frictionless grain (R = 0.02 m, 1.26 kg) bounces 100 times between two "
+             "static walls (flight between them t_c/pi, so the bounces fall on different phases of the step grid); "
+             f"dt = t_c/{res['stiff'][0]['spc']:g} from `steps_per_collision`; the speed gives a peak overlap of 0.05 R at every k_n (the "
+             "cases differ only in scale). Energy error = KE in flight after the 100th bounce / KE before - 1.\n\n"
+             "| k_n [N/m] | method | integrator | dt [s] | steps | energy error | max ledger error |\n"
+             "| --- | --- | --- | --- | --- | --- | --- |\n")
+    for r in res["stiff"]:
+        if r["ok"]:
+            t.append(f"| {r['k_n']:.0e} | {r['method'].upper()} | {r['integrator']} | {r['dt']:.3g} | {r['steps']} | "
+                     f"{r['energy_error']:+.2e} | {r['ledger']:.1e} |\n")
+        else:
+            t.append(f"| {r['k_n']:.0e} | {r['method'].upper()} | {r['integrator']} | - | - | {r['error']} | |\n")
+    ran = all(r["ok"] for r in res["stiff"])
+    for method in ("dem", "dcdem"):
+        vv = [abs(r["energy_error"]) for r in res["stiff"] if r["ok"] and r["method"] == method]
+        t.append(f"\n{method.upper()}, velocity Verlet, {res['stiff'][0]['spc']:g} steps per collision: largest |energy error| over 100 "
+                 f"bounces {max(vv):.1e} ({'within' if max(vv) < 1e-6 else '**not within**'} the 1e-6 target).")
+    t.append(f" {'Every case ran to its end.' if ran else '**Some cases did not run to the end** (table).'}\n\n"
+             "k_n = 1e6 N/m against steps per collision:\n\n| method | integrator | spc | energy error after 100 "
+             "bounces | max ledger error (in contact) |\n| --- | --- | --- | --- | --- |\n")
+    for r in res["stiff_spc"]:
+        t.append(f"| {r['method'].upper()} | {r['integrator']} | {r['spc']:g} | {r['energy_error']:+.2e} | "
+                 f"{r['ledger']:.1e} |\n")
+    t.append("\nSIE and VV give the same velocities in flight for e_n = 1 (the same positions, and no force out of "
+             "contact); the ledger during contact sees SIE's O(dt) energy error. DCDEM's ledger error during contact "
+             "does not shrink with dt: it is the gap between the DCDEM wall force and the spring energy the ledger "
+             "defines for it (alpha-weighted mean of 1/2 k dx^2 over the points), not an integration error.\n")
+    t.append("\n## Critical time step\n\nPersistent contacts, perturbed from equilibrium (velocities 1e-4 m/s, "
+             "spins 1e-4/R rad/s), each run for the same simulated time (1500 steps at the linear limit) at a "
+             "bisected dt; it blows up when the kinetic energy at some step exceeds 100 times the largest of the same "
+             "run at a 4x smaller dt (10x for DCDEM, whose pack built from the DEM equilibrium is not at rest), or a "
+             "guard stops it. *Linear limit*: the dt where the spectral radius of the code's own one-step map "
+             "(VV with the predicted dashpot velocity, or SIE) for the linearised springs and dashpots passes 1. "
+             "*Pair limit*: SPEC 4's 2/omega_0 = 2/sqrt(k_n/m*) for two grains. *Refusal*: the largest dt the code "
+             f"accepts, DT_SAFETY = {simulation.DT_SAFETY} of 2/sqrt(k_n/m*) of the lightest pair of the scene "
+             "(a single grain: m* = m).\n\n"
+             "| configuration | e_n | integrator | linear limit [s] | measured blow-up [s] | 2/omega_max | "
+             "pair limit | refusal dt | blow-up / refusal |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
+    for c in res["critical"]:
+        meas = ", ".join(f"{m.upper()} {v:.4g}" for m, v in c["measured"].items())
+        margin = min(c["measured"].values()) / c["refusal_dt"]
+        t.append(f"| {c['case']} | {c['e_n']:g} | {c['integrator']} | {c['linear_limit']:.4g} | {meas} | "
+                 f"{c['undamped_2_over_omega_max']:.4g} | {c['pair_limit']:.4g} | {c['refusal_dt']:.4g} | "
+                 f"**{margin:.2f}** |\n")
+    worst = min((min(c["measured"].values()) / c["refusal_dt"] for c in res["critical"]), default=math.nan)
+    t.append(f"\nSmallest margin blow-up / refusal: {worst:.2f}. " +
+             ("The refusal threshold sits below every measured blow-up." if worst > 1 else
+              "**The refusal threshold does not sit below every measured blow-up**: a scene can pass the dt check "
+              "and still blow up (see the rows with a margin below 1).") +
+             " The pair limit counts one normal spring; a grain with several contacts, and above all the tangential "
+             "springs acting on the spin (J = m R^2/2, lever R: the rotational mode of a sticking contact is faster "
+             "than its normal mode), have higher frequencies, and velocity Verlet integrates the tangential springs "
+             "with its predicted velocity (xi += v_pred dt), which the linear analysis shows lowers its limit below "
+             "SIE's. Above the limit a contact that can open or slide need not end in NaN: the oscillation saturates "
+             "when it reaches the overlap or the Coulomb cap, and the spin then chatters from step to step at the cap "
+             "(energy pumped in by the scheme, dissipated by friction): no guard sees it.\n\n")
+    t.append("## Extreme cases\n\n| case | expected | observed | pass |\n| --- | --- | --- | --- |\n")
+    for r in res["extreme"]:
+        obs = r["observed"].replace("|", "/").replace("\n", " ")
+        t.append(f"| {r['case']} | {r['expected']} | {obs} | {'pass' if r['pass'] else '**FAIL**'} |\n")
+    n_fail = sum(not r["pass"] for r in res["extreme"])
+    t.append(f"\n{len(res['extreme']) - n_fail} of {len(res['extreme'])} pass. 'Impulse asymmetry' is "
+             "|J_1 + J_2| / |J_2| over the run (0 for DEM: Newton's third law to the bit); KE after/before above 1 "
+             "means the run created energy. No case gave NaN or hung.\n\n")
+    t.append("## Guard cost\n\nThe guard (per step, collective: non-finite state, overlap beyond "
+             "`guards.max_overlap_fraction`, history overflow, stop requests; it also carries the energy ledger's "
+             "sums) against a stub that only sums the contact statistics. Median of interleaved rounds.\n\n"
+             "| case | ranks | step with guard [us] | step with stub [us] | guard call [us] | guard overhead | "
+             "step without ledger [us] | ledger overhead |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n")
+    for g in res["guard"]:
+        if "error" in g:
+            t.append(f"| {g['case']} | {g['ranks']} | {g['error'][:80]} | | | | | |\n")
+        else:
+            t.append(f"| {g['case']} | {g['ranks']} | {g['step_guard'] * 1e6:.1f} | {g['step_stub'] * 1e6:.1f} | "
+                     f"{g['guard_call'] * 1e6:.1f} | {g['overhead'] * 100:+.1f}% | {g['step_no_ledger'] * 1e6:.1f} | "
+                     f"{g['ledger_overhead'] * 100:+.1f}% |\n")
+    t.append("\n'guard call' is the time inside the guard itself (timers['guard']), which bounds its cost from above "
+             "(it includes the reduction the stub also does). The overhead column is the difference of two noisy "
+             "medians on a shared machine.\n")
+    (out / "README.md").write_text("".join(t))
+    (out / "results.json").write_text(json.dumps(res, indent=1, default=float))
+
+
+def add_arguments(p: argparse.ArgumentParser):
+    p.add_argument("--quick", action="store_true", help="a subset that finishes in a few minutes")
+    p.add_argument("-o", "--out", type=Path, default=None, help="report folder (default docs/stability)")
+
+
+def main(args) -> int:
+    from mpi4py import MPI
+    if MPI.COMM_WORLD.Get_size() > 1:
+        print("pdcdem study stability: run it on one rank (it launches its own 2-rank runs)", file=sys.stderr)
+        return 2
+    out = args.out or ROOT / "docs" / "stability"
+    command = "python -m pdcdem study stability" + (" --quick" if args.quick else "")
+    t0 = time.perf_counter()
+    load_start = os.getloadavg()[0]
+    res = study(args.quick, log=lambda s: print(s, flush=True))
+    res["load_start"] = load_start
+    write_report(res, out, command, time.perf_counter() - t0)
+    print(f"report: {out / 'README.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    if len(sys.argv) == 5 and sys.argv[1] == "--worker":
+        mpi_worker(*sys.argv[2:])
+    else:
+        sys.exit("usage: python -m pdcdem study stability [--quick]")

@@ -1,0 +1,93 @@
+"""A fast subset of the stability study (pdcdem/studies/stability.py): stiff springs, the
+critical time step against the schemes' linear stability, extreme cases, seams on 2 ranks."""
+import math
+
+import numpy as np
+import pytest
+from mpi4py import MPI
+
+from pdcdem.studies import stability as S
+
+K_N = 5e5  # the shear cell's spring (the configurations use its grains)
+K_T = K_N * 2 * (1 - 0.3) / (2 - 0.3)
+M = S.disk_mass(S.R)[0]
+
+
+@pytest.mark.parametrize("k_n", [1e4, 1e10])
+def test_stiff_springs_keep_energy_over_100_elastic_bounces(k_n):
+    r = S.stiff_bounce(k_n, "dem", "velocity_verlet", spc=200.0, collisions=100)
+    assert r["ok"] and r["bounces"] == 100
+    assert abs(r["energy_error"]) < 1e-6
+    # dt from steps_per_collision makes every k_n the same problem in scale
+    assert r["energy_error"] == pytest.approx(-3.1395e-07, rel=1e-3)
+
+
+def test_linear_limit_of_an_undamped_spring_is_two_over_omega():
+    cfg = S.squeezed_grain()
+    lsys = S.linear_system(cfg, K_N, K_T, 1.0, 0.0)
+    for integ in ("velocity_verlet", "semi_implicit_euler"):
+        assert S.linear_limit(lsys, integ, 1e-5, 1e-2) == pytest.approx(2 / math.sqrt(2 * K_N / M), rel=2e-3)
+
+
+@pytest.mark.parametrize("mu, e_n, integrator", [(0.0, 1.0, "velocity_verlet"), (0.0, 0.8, "semi_implicit_euler"),
+                                                 (1.0, 0.8, "velocity_verlet")])
+def test_measured_blow_up_matches_the_linear_stability_of_the_scheme(mu, e_n, integrator):
+    """The real run blows up where the spectral radius of the code's one-step map passes 1
+    (with the tangential springs as their own state: VV integrates them with its predicted
+    velocity, which lowers its limit for a sticking contact)."""
+    cfg = S.squeezed_grain()
+    lsys = S.linear_system(cfg, K_N, K_T, e_n, mu)
+    lin = S.linear_limit(lsys, integrator, 1e-5, 1e-2)
+    t_run = S.BLOWUP_STEPS * lin
+    ref = S.peak_kinetic(cfg, "dem", integrator, e_n, mu, lin / 4, t_run)
+    measured = S.bisect_dt(lambda dt: S.blows_up(cfg, "dem", integrator, e_n, mu, dt, t_run, ref), lin / 2, 2 * lin,
+                           rel=5e-3)
+    assert measured == pytest.approx(lin, rel=1.5e-2)
+
+
+def test_extreme_head_on_is_refused_naming_grain_step_and_cause():
+    ok, text = S._refused(lambda: S.impact(scene__method="dem", initial__normal_speed=100.0),
+                          ["grain 0", "step 4", "overlaps", "max_overlap_fraction"])
+    assert ok, text
+
+
+def test_too_few_surface_points_are_refused():
+    ok, text = S._refused(lambda: S.impact(scene__method="dcdem", dcdem__points=3), ["dcdem.points = 3", "radius"])
+    assert ok, text
+    S.impact(scene__method="dcdem", dcdem__points=7)  # the smallest accepted
+
+
+def test_extreme_restitution_and_coincident_points():
+    r = S.impact(scene__method="dem", contact__e_n=0.01)
+    assert r["summary"]["restitution"] == pytest.approx(0.01, abs=5e-4) and r["finite"]
+    r = S.impact(scene__method="dcdem", dcdem__points=40, initial__gap=0.0)
+    assert r["finite"] and r["summary"]["restitution"] == pytest.approx(1.0, abs=1e-2)
+
+
+def test_frictionless_dcdem_force_crosses_the_line_of_centres():
+    """Reported in docs/stability: with mu = 0 DEM has no force across the line of centres,
+    DCDEM does (its normals are the weighted point chord normals) and gains energy."""
+    dem = S.impact("oblique_impact", scene__method="dem", contact__mu=0.0)
+    dc = S.impact("oblique_impact", scene__method="dcdem", contact__mu=0.0)
+    assert dem["tangential_ratio"] < 1e-12 and abs(dem["energy_ratio"] - 1) < 1e-5
+    assert dc["tangential_ratio"] > 1e-3 and dc["energy_ratio"] > 1.001
+
+
+def test_dense_pack_under_compression_ends_physical():
+    ok, text = S._dense_pack("dem", quick=True)
+    assert ok, text
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("where", ["strip edge", "periodic seam", "Lees-Edwards seam"])
+def test_grains_on_seams_give_the_same_bits_on_two_ranks(where):
+    comm = MPI.COMM_WORLD
+    for method in ("dem", "dcdem"):
+        two = S.seam_run(f"{where}:{method}", comm)
+        one = S.seam_run(f"{where}:{method}", MPI.COMM_SELF) if comm.Get_rank() == 0 else None
+        if comm.Get_rank() == 0:
+            for k in ("pos", "vel", "spin"):
+                assert np.array_equal(np.array(one[k]), np.array(two[k])), (where, method, k)
+            assert two["n"] == 4 and sum(two["folds"].values()) > 0
+            if method == "dem":  # no force lost or doubled across the seam
+                assert np.max(np.abs(two["dp"])) < 1e-12 * np.max(np.abs(two["p0"]))
