@@ -22,7 +22,9 @@ from types import SimpleNamespace
 DEFAULT_SCENE = "demo"
 
 
-def _parser() -> argparse.ArgumentParser:
+def _parser(studies: bool = False) -> argparse.ArgumentParser:
+    """studies: also the study sub-commands (importing every study module costs ~0.3 s of
+    start-up, so only a `study` command pays it)."""
     p = argparse.ArgumentParser(prog="python -m pdcdem", description=__doc__.split("\n\n")[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="command")
@@ -42,8 +44,10 @@ def _parser() -> argparse.ArgumentParser:
     scenes.add_argument("--markdown", action="store_true", help="with --keys: as the docs/scene-keys.md page")
     sub.add_parser("info", help="versions, MPI library, parallel HDF5, numba cache")
     sub.add_parser("bench", help="benchmark DEM/DCDEM (and LAMMPS) -> docs/bench.md; bench --help", add_help=False)
-    from .studies import add_parsers
-    add_parsers(sub.add_parser("study", help="a study: its runs and a generated report, e.g. study paper --quick"))
+    study = sub.add_parser("study", help="a study: its runs and a generated report, e.g. study paper --quick")
+    if studies:
+        from .studies import add_parsers
+        add_parsers(study)
     return p
 
 
@@ -214,7 +218,7 @@ def main(argv=None) -> int:
     if argv[:1] == ["bench"]:  # its own options (pdcdem/bench.py); one process, runs its own ranks
         from .bench import main as bench_main
         return bench_main(argv[1:])
-    args = _parser().parse_args(argv)
+    args = _parser(studies=argv[:1] == ["study"]).parse_args(argv)
     if args.command is None:
         args = _parser().parse_args(["run", DEFAULT_SCENE])
     if args.command == "scenes":
