@@ -48,7 +48,8 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
+from .runner import ROOT, cpu_model
+
 INTEGRATORS = ("velocity_verlet", "semi_implicit_euler")
 SHORT = {"velocity_verlet": "VV", "semi_implicit_euler": "SIE"}
 NOMINAL_ORDER = {"velocity_verlet": 2, "semi_implicit_euler": 1}
@@ -396,15 +397,8 @@ def study(plan: Plan, log=print) -> dict:
 
 # ------------------------------------------------------------------ report
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return f"{socket.gethostname()}: {cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
+    return (f"{socket.gethostname()}: {cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+            f"{platform.system()}")
 
 
 def header(title: str, command: str, load_start: float | None = None) -> str:

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runner import ROOT, Run, StudyError
+from .runner import ROOT, Run, StudyError, cpu_model
 
 OBLIQUE_POINTS = (30, 150, 300)
 NORMAL_POINTS = (50, 300, 900)
@@ -603,14 +603,7 @@ def _plan(args) -> Plan:
 
 
 def machine() -> dict:
-    model = platform.processor() or ""
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    model = cpu_model()
     try:
         commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                                 text=True, timeout=10).stdout.strip()

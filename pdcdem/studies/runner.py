@@ -21,6 +21,19 @@ SEGMENT, WALL = "# pdcdem study: run", "# pdcdem study: wall"  # lines the study
 STOPPED = "stopped on request"  # what `pdcdem run` prints when a SIGTERM ended it early
 
 
+def cpu_model() -> str:
+    """The processor's model name (Linux /proc/cpuinfo), for the machine line of a report."""
+    import platform
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
 class StudyError(RuntimeError):
     """A run of a study failed; the message carries the command and the end of its log."""
 
