@@ -335,13 +335,15 @@ def steady(out, sh):
         axes[0].plot(d["energy"]["time"], d["energy"]["kinetic"], color=colour, label=name)
         axes[1].plot(d["window_time"], d["near_wall"]["velocity_x"], "o-", ms=3, color=colour, label=name)
         axes[2].plot(d["window_time"], d["near_wall"]["temperature"], "o-", ms=3, color=colour, label=name)
-    for ax, what in zip(axes, ("kinetic energy per grain (J)", "near-wall |V_x| per window (m/s)",
-                               "near-wall temperature per window (m^2/s^2)")):
+    # short labels: a long one runs into the title on a 3.6 in high figure
+    for ax, what in zip(axes, ("kinetic energy per grain (J)", "near-wall |V_x| (m/s)",
+                               "near-wall temperature (m^2/s^2)")):
         ax.axvspan(sh["dem"]["t_end"] - plan.average, sh["dem"]["t_end"], color="0.9", zorder=0)
         ax.set_xlabel("t (s)")
         ax.set_ylabel(what)
         ax.grid(alpha=0.3)
     axes[0].legend()
-    fig.suptitle("Shear cell: approach to steady state (shaded: the averaging period)", fontsize=10)
+    fig.suptitle("Shear cell: approach to steady state (points: profile windows; shaded: the averaging period)",
+                 fontsize=10)
     fig.tight_layout()
     return _save(fig, out, "shear_steady_state.png")
