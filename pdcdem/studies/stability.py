@@ -673,7 +673,7 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
     out.mkdir(parents=True, exist_ok=True)
     from .. import simulation
     t = [header("Numerical stability: stiff springs, critical time step, extreme cases, guards", command,
-                res.get("load_start"))]
+                res.get("load"))]
     t.append(f"Study run time {elapsed / 60:.1f} min. Raw numbers: `results.json`.\n\n")
     t.append("## Stiff springs\n\nOne elastic frictionless grain (R = 0.02 m, 1.26 kg) bounces 100 times between two "
              "static walls (flight between them t_c/pi, so the bounces fall on different phases of the step grid); "
@@ -773,7 +773,7 @@ def main(args) -> int:
     t0 = time.perf_counter()
     load_start = os.getloadavg()[0]
     res = study(args.quick, log=lambda s: print(s, flush=True))
-    res["load_start"] = load_start
+    res["load"] = (load_start, os.getloadavg()[0])
     write_report(res, out, command, time.perf_counter() - t0)
     print(f"report: {out / 'README.md'}")
     return 0
