@@ -21,7 +21,7 @@ from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OV
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
 from .physics.guard import GUARD_FLAGS, guard_buffers
 from .physics.ledger import ENERGY_TERMS, accumulator, read_back
-from .physics.law import LAW_KT, damping_beta, make_law
+from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
 from .scene import Scene, SceneError
 from .state import Assembled, Grains, Halo
 
@@ -30,7 +30,6 @@ from .state import Assembled, Grains, Halo
 # tests use it to show that every rank then stops, naming the rank and the cause.
 TEST_FAULT = "PDCDEM_TEST_FAULT"
 
-DT_SAFETY = 0.5  # refuse dt above this fraction of the explicit limit 2/omega_0
 # Fewest surface points: below 7 the point spacing ds = 2 pi R / Np exceeds the radius, the
 # surface is not resolved (Np = 3 and 5 give pair forces that are 60% and 17% out of balance
 # and do not end at separation, docs/stability), so such a scene is refused.
@@ -71,7 +70,7 @@ class Simulation:
 
         pos, vel, radius = self._initial_state()
         mass, inertia = initial.grain_mass(scene, radius)
-        self.dt = self._time_step(mass, radius)
+        self.dt = self._time_step(mass, inertia, radius)
         self.step_count = 0
         self.t = 0.0
         self.n_steps = int(math.ceil(scene["time.t_end"] / self.dt - 1e-9))
@@ -84,6 +83,8 @@ class Simulation:
         self.reach = 2.0 * r_max + self.margin + 1e-12
         y_range = (float(pos[:, 1].min()) - r_max, float(pos[:, 1].max()) + r_max)
         self.strips = Strips(self.comm, self.box, self.reach, y_range)
+        if self.dt_warning:
+            self.log(self.dt_warning)
         self.walls = self._walls()
         mine = np.flatnonzero(self.strips.owner(pos[:, 1]) == self.strips.rank)
         self.grains = Grains.create(pos[mine], vel[mine], radius[mine], mass[mine], inertia[mine],
@@ -137,23 +138,46 @@ class Simulation:
         return np.array([[0.0, 1.0, s["domain.wall_velocity_bottom"]],
                          [s["domain.length_y"], -1.0, s["domain.wall_velocity_top"]]])
 
-    def _time_step(self, mass, radius) -> float:
-        """dt from steps_per_collision and the stiffest (lightest) pair, or the explicit dt;
-        refused above DT_SAFETY of the explicit limit 2/sqrt(k_n/m*)."""
+    def _time_step(self, mass, inertia, radius) -> float:
+        """dt from steps_per_collision and the stiffest (lightest) pair, or the explicit dt,
+        checked against the linear stability limit of the code's own scheme (timestep.py):
+        refused above DT_SAFETY of the limit of two of the lightest grains in contact (sticking,
+        with mu > 0, where contacts can last: more than two grains, or walls); a warning above
+        DT_SAFETY of the limit of a dense pack of them."""
+        from . import timestep
         s = self.scene
-        k_n, e_n = s["contact.k_n"], s["contact.e_n"]
+        c = s.contact
         light = np.sort(mass)[:2]
         m_eff = light[0] * light[1] / (light[0] + light[1]) if len(mass) > 1 else mass[0]
-        t_c = contact_time(k_n, e_n, m_eff)
+        t_c = contact_time(c.k_n, c.e_n, m_eff)
         dt = s["time.dt"] if s["time.dt"] is not None else t_c / s["time.steps_per_collision"]
-        limit = DT_SAFETY * 2.0 / math.sqrt(k_n / m_eff)
-        if dt > limit:
-            key = "time.dt" if s["time.dt"] is not None else "time.steps_per_collision"
-            raise SceneError(
-                f"{s.source}: {key} gives dt = {dt:.4g} s, above the explicit stability limit "
-                f"{DT_SAFETY} * 2/sqrt(k_n/m*) = {limit:.4g} s of the lightest pair (m* = {m_eff:.4g} kg); "
-                f"use time.dt <= {limit:.4g} s or time.steps_per_collision >= {math.ceil(t_c / limit)}")
         self.t_contact = t_c
+        self.dt_warning = None
+        if not math.isfinite(timestep.DT_SAFETY):  # a study looking for the real blow-up
+            return dt
+        k = int(np.argmin(mass))
+        grain = (float(radius[k]), float(mass[k]), float(inertia[k]))
+        law = dict(k_n=c.k_n, k_t=float(self.law[LAW_KT]), e_n=c.e_n, ct_ratio=float(self.law[LAW_CT_RATIO]))
+        integrator = s["time.integrator"]
+        lasting = len(mass) > 2 or s["domain.y_boundary"] == "walls"
+        sticking = lasting and c.mu > 0
+        limit = timestep.DT_SAFETY * timestep.pair_limit(law, grain, integrator, sticking)
+        key = "time.dt" if s["time.dt"] is not None else "time.steps_per_collision"
+        if dt > limit:
+            raise SceneError(
+                f"{s.source}: {key} gives dt = {dt:.4g} s, above the explicit stability limit {limit:.4g} s "
+                f"({timestep.DT_SAFETY} of the linear limit of {integrator} for two of the lightest grains in "
+                f"{'sticking ' if sticking else ''}contact); use time.dt <= {limit:.4g} s or "
+                f"time.steps_per_collision >= {math.ceil(t_c / limit)} (docs/stability)")
+        if len(mass) > 2:
+            pack = timestep.pack_limit(law, grain, integrator, c.mu > 0, below=dt / timestep.DT_SAFETY)
+            if pack is not None:
+                self.dt_warning = (
+                    f"warning: dt = {dt:.4g} s is above {timestep.DT_SAFETY} of the linear stability limit "
+                    f"{pack:.4g} s of a dense hexagonal pack of these grains ({'sticking' if c.mu > 0 else 'frictionless'}"
+                    f" contacts, {integrator}): a crowded region may become unstable (the guards stop a blow-up); "
+                    f"time.steps_per_collision >= {math.ceil(t_c / (timestep.DT_SAFETY * pack))} keeps below it "
+                    "(docs/stability)")
         return dt
 
     def add_recorder(self, recorder):

@@ -79,8 +79,18 @@ def test_overlapping_initial_grains_are_refused():
 def test_time_step_over_the_explicit_limit_is_refused():
     with pytest.raises(SceneError, match=r"time\.dt .*explicit stability limit.*use time\.dt <="):
         Simulation(scn.load("oblique_impact", ["time.dt=3e-3"]), MPI.COMM_SELF)
-    with pytest.raises(SceneError, match=r"time\.steps_per_collision .*steps_per_collision >= 4"):
+    # two grains in free flight: the limit of their normal contact (contacts do not last)
+    with pytest.raises(SceneError, match=r"time\.steps_per_collision .*grains in contact\).*steps_per_collision >= 3"):
         Simulation(scn.load("oblique_impact", ["time.steps_per_collision=2"]), MPI.COMM_SELF)
+    # walls and many grains: contacts last, and a sticking one has a faster mode (spin)
+    with pytest.raises(SceneError, match=r"sticking contact\).*steps_per_collision >= 6"):
+        Simulation(scn.load("shear_cell", ["scene.method='dem'", "time.steps_per_collision=4"]), MPI.COMM_SELF)
+
+
+def test_time_step_above_the_dense_pack_limit_is_warned():
+    sim = Simulation(scn.load("shear_cell", ["scene.method='dem'", "time.steps_per_collision=10"]), MPI.COMM_SELF)
+    assert "dense hexagonal pack" in sim.dt_warning and "steps_per_collision >= 13" in sim.dt_warning
+    assert Simulation(scn.load("shear_cell", ["scene.method='dem'"]), MPI.COMM_SELF).dt_warning is None  # 15
 
 
 def test_overfull_packing_is_refused():

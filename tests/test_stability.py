@@ -45,6 +45,33 @@ def test_measured_blow_up_matches_the_linear_stability_of_the_scheme(mu, e_n, in
     assert measured == pytest.approx(lin, rel=1.5e-2)
 
 
+@pytest.mark.parametrize("integrator", ["velocity_verlet", "semi_implicit_euler"])
+def test_the_code_refuses_a_dt_that_a_lasting_sticking_contact_cannot_take(integrator):
+    """The refusal (pdcdem/timestep.py: DT_SAFETY of the linear limit of two grains in sticking
+    contact) sits below the blow-up of a sticking grain between walls, which the runs follow
+    (test above); SPEC 4's 0.5 * 2/omega_0 let it through at 1.6x its blow-up dt with VV. The
+    warning threshold sits below the blow-up of a sticking hexagonal pack."""
+    from pdcdem import timestep as T
+    from pdcdem.scene import SceneError
+    inertia = S.disk_mass(S.R)[1]
+    law = dict(k_n=K_N, k_t=K_T, e_n=0.8, ct_ratio=math.sqrt(K_T / K_N))
+    refuse = T.DT_SAFETY * T.pair_limit(law, (S.R, M, inertia), integrator, True)
+    walls = S.linear_limit(S.linear_system(S.squeezed_grain(), K_N, K_T, 0.8, 1.0), integrator, 1e-5, 1e-2)
+    assert refuse < walls / 1.2
+    assert 0.5 * 2 / math.sqrt(K_N / M) > walls  # the old threshold, for a single grain (m* = m)
+    pack = S.linear_limit(S.linear_system(S.hex_pack(6, 4), K_N, K_T, 0.8, 0.5), integrator, 1e-5, 1e-2)
+    assert T.DT_SAFETY * T.pack_limit(law, (S.R, M, inertia), integrator, True) < pack / 1.2
+    cfg = S.squeezed_grain()
+
+    def build(dt):
+        s = S.config_scene(cfg, "dem", integrator, 0.8, 1.0, dt, 10)
+        return S.given_state(s, cfg["pos"], np.zeros((1, 2)), cfg["radius"])
+
+    with pytest.raises(SceneError, match="sticking contact"):
+        build(1.01 * refuse)
+    assert build(0.99 * refuse).dt == 0.99 * refuse
+
+
 def test_extreme_head_on_is_refused_naming_grain_step_and_cause():
     ok, text = S._refused(lambda: S.impact(scene__method="dem", initial__normal_speed=100.0),
                           ["grain 0", "step 4", "overlaps", "max_overlap_fraction"])

@@ -271,7 +271,7 @@ class Plan:
 
 
 FULL = Plan(spc=(5, 10, 20, 50, 100, 200, 500, 1000), points=(30, 50, 90, 150, 300, 900), q=(2, 4, 8, 16),
-            integrators=INTEGRATORS, repeats=5, shear_spc=(5, 10, 15, 30), shear_t=2.0, shear_repeats=2, long_t=20.0)
+            integrators=INTEGRATORS, repeats=5, shear_spc=(6, 10, 15, 30), shear_t=2.0, shear_repeats=2, long_t=20.0)
 QUICK = Plan(spc=(5, 20, 100, 500), points=(50, 150), q=(4, 16), integrators=INTEGRATORS, repeats=3,
              shear_spc=(10, 30), shear_t=0.5, shear_repeats=1, long_t=2.0,
              order_range={"velocity_verlet": (20, 500), "semi_implicit_euler": (100, 500)})

@@ -34,7 +34,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import timestep
 from ..physics.ledger import EN_KINETIC
+from ..timestep import bisect_dt, linear_limit
 from .accuracy import ROOT, header
 
 R = 0.02  # grain radius of the synthetic configurations (the shear cell's)
@@ -70,13 +72,13 @@ def given_state(s, pos, vel, radius, spin=None, comm=None):
 @contextlib.contextmanager
 def no_refusal():
     """Let a study run beyond the code's dt refusal (to find where the schemes really fail)."""
-    from .. import simulation
-    keep = simulation.DT_SAFETY
-    simulation.DT_SAFETY = math.inf
+    from .. import timestep
+    keep = timestep.DT_SAFETY
+    timestep.DT_SAFETY = math.inf
     try:
         yield
     finally:
-        simulation.DT_SAFETY = keep
+        timestep.DT_SAFETY = keep
 
 
 def disk_mass(radius, rho=1000.0):
@@ -143,15 +145,7 @@ def squeezed_grain(squeeze=0.01):
 
 
 def hex_pack(n_cols=10, n_rows=8, strain=0.005):
-    """Hexagonal pack, spacing d = 2R(1 - strain), each inner grain touching 6 neighbours, rows
-    pressed between two walls with the overlap that balances the pack (sqrt(3) times the
-    grain-grain overlap), periodic in x."""
-    d = 2 * R * (1 - strain)
-    h = d * math.sqrt(3) / 2
-    dw = math.sqrt(3) * (2 * R - d)
-    pos = [[(i + 0.5 * (j % 2)) * d, R - dw + j * h] for j in range(n_rows) for i in range(n_cols)]
-    ly = R - dw + (n_rows - 1) * h + R - dw
-    return dict(pos=pos, radius=[R] * len(pos), length_x=n_cols * d, length_y=ly)
+    return timestep.hex_pack(R, n_cols, n_rows, strain)
 
 
 def config_scene(cfg, method, integrator, e_n, mu, dt, n_steps, points=90):
@@ -215,109 +209,12 @@ def blows_up(cfg, method, integrator, e_n, mu, dt, t_run, reference) -> bool:
     return not peak_kinetic(cfg, method, integrator, e_n, mu, dt, t_run) < GROWTH * reference
 
 
-def bisect_dt(pred, lo, hi, rel=2e-3):
-    """Smallest dt in [lo, hi] with pred(dt) True, to a relative tolerance (pred(lo) is False)."""
-    while hi / lo - 1 > rel:
-        mid = math.sqrt(lo * hi)
-        if pred(mid):
-            hi = mid
-        else:
-            lo = mid
-    return hi
-
-
 # ------------------------------------------------------------------ critical step: linear analysis
 def linear_system(cfg, law_k_n, law_k_t, e_n, mu):
-    """The contact springs and dashpots linearised about the configuration (DEM contacts,
-    dofs x, y, theta per grain; walls are infinite masses): masses M, normal stiffness K_n,
-    damping C (normal and tangential dashpots) and the tangential slip operators G_t (one row
-    per sticking contact). The tangential springs are state of their own, xi += v_t dt, as in
-    the code, not functions of the positions: velocity Verlet integrates them with its
-    predicted velocity, so they drift from G_t x."""
-    from ..physics.law import damping_beta
-    pos, rad = np.asarray(cfg["pos"], float), np.asarray(cfg["radius"], float)
-    n = len(pos)
-    mass, inertia = disk_mass(rad)
-    M = np.zeros(3 * n)
-    M[0::3], M[1::3], M[2::3] = mass, mass, inertia
-    K, C = np.zeros((3 * n, 3 * n)), np.zeros((3 * n, 3 * n))
-    rows = []
-    beta = damping_beta(e_n)
-    ct = math.sqrt(law_k_t / law_k_n)
-    lx, ly = cfg["length_x"], cfg["length_y"]
-
-    def add(g_n, g_t, m_eff):
-        c_n = beta * math.sqrt(m_eff * law_k_n)
-        K[:] += law_k_n * np.outer(g_n, g_n)
-        C[:] += c_n * np.outer(g_n, g_n)
-        if mu > 0:
-            C[:] += ct * c_n * np.outer(g_t, g_t)
-            rows.append(g_t)
-
-    for a in range(n):
-        for b in range(a + 1, n):
-            e = pos[b] - pos[a]
-            e[0] -= lx * round(e[0] / lx)
-            d = math.hypot(*e)
-            ov = rad[a] + rad[b] - d
-            if ov <= 0:
-                continue
-            nv = e / d
-            tv = np.array([-nv[1], nv[0]])
-            g_n, g_t = np.zeros(3 * n), np.zeros(3 * n)
-            g_n[3 * a:3 * a + 2], g_n[3 * b:3 * b + 2] = nv, -nv
-            g_t[3 * a:3 * a + 2], g_t[3 * b:3 * b + 2] = tv, -tv
-            g_t[3 * a + 2], g_t[3 * b + 2] = rad[a] - 0.5 * ov, rad[b] - 0.5 * ov
-            add(g_n, g_t, mass[a] * mass[b] / (mass[a] + mass[b]))
-        for y_w, side in ((0.0, 1.0), (ly, -1.0)):
-            lever = (pos[a, 1] - y_w) * side
-            if lever >= rad[a]:
-                continue
-            nv = np.array([0.0, -side])
-            tv = np.array([-nv[1], nv[0]])
-            g_n, g_t = np.zeros(3 * n), np.zeros(3 * n)
-            g_n[3 * a:3 * a + 2] = nv
-            g_t[3 * a:3 * a + 2] = tv
-            g_t[3 * a + 2] = lever
-            add(g_n, g_t, mass[a])
-    G = np.array(rows).reshape(len(rows), 3 * n)
-    return {"M": M, "K": K, "C": C, "G": G, "k_t": law_k_t}
-
-
-def step_matrix(sys_, h, integrator):
-    """The code's one-step map (simulation.Simulation.step) for the linearised contacts,
-    m a = -K_n x - C v - k_t G^T xi, xi += h G v (v: the velocity the force kernel sees)."""
-    M, K, C, G, kt = sys_["M"], sys_["K"], sys_["C"], sys_["G"], sys_["k_t"]
-    A, B, S = K / M[:, None], C / M[:, None], kt * G.T / M[:, None]
-    n, m = len(M), len(G)
-    blocks = (n, n, m) if integrator == "semi_implicit_euler" else (n, n, m, n)
-    size = sum(blocks)
-    off = np.cumsum((0,) + blocks)
-    unit = [np.eye(size)[off[k]:off[k + 1]] for k in range(len(blocks))]
-    X, V, XI = unit[:3]
-    if integrator == "semi_implicit_euler":  # forces at (x, v, xi); v += h a; x += h v; xi += h G v
-        v1 = V + h * (-A @ X - B @ V - S @ XI)
-        x1 = X + h * v1
-        xi1 = XI + h * G @ v1
-        return np.vstack([x1, v1, xi1])
-    F = unit[3]  # velocity Verlet with the predicted velocity; f = the acceleration used last step
-    v_half = V + 0.5 * h * F
-    x1 = X + h * v_half
-    v_pred = v_half + 0.5 * h * F
-    xi1 = XI + h * G @ v_pred
-    f1 = -A @ x1 - B @ v_pred - S @ xi1
-    v1 = v_pred + 0.5 * h * (f1 - F)
-    return np.vstack([x1, v1, xi1, f1])
-
-
-def spectral_radius(sys_, h, integrator) -> float:
-    return float(np.max(np.abs(np.linalg.eigvals(step_matrix(sys_, h, integrator)))))
-
-
-def linear_limit(sys_, integrator, lo, hi, rho=1.0 + 1e-7) -> float:
-    """Smallest dt whose one-step map has a spectral radius above rho (1: the stability limit;
-    GROWTH**(1/(2n)): kinetic energy growth by GROWTH in n steps, the measured runs' criterion)."""
-    return bisect_dt(lambda h: spectral_radius(sys_, h, integrator) > rho, lo, hi, rel=1e-3)
+    """timestep.linear_system for the study's grains (R, rho = 1000 kg/m^3) and its default
+    tangential dashpot, sticking when mu > 0."""
+    m, inertia = disk_mass(R)
+    return timestep.linear_system(cfg, m, inertia, law_k_n, law_k_t, e_n, math.sqrt(law_k_t / law_k_n), mu > 0)
 
 
 def critical_cases(quick: bool):
@@ -330,16 +227,17 @@ def critical_cases(quick: bool):
     s0 = scene()
     k_n = s0["contact.k_n"]
     k_t = k_n * 2 * (1 - s0["contact.poisson"]) / (2 - s0["contact.poisson"])
-    m, _ = disk_mass(R)
+    m, inertia = disk_mass(R)
     pair_limit = 2.0 / math.sqrt(k_n / (m / 2))  # SPEC 4: the lightest pair of two grains
     for label, cfg, mu in cases:
         n_grains = len(cfg["pos"])
-        m_eff = m if n_grains == 1 else m / 2  # what the code's refusal uses for this scene
-        code_limit = 2.0 / math.sqrt(k_n / m_eff)
-        from .. import simulation
-        refuse = simulation.DT_SAFETY * code_limit
         for e_n in ((1.0, 0.8) if not quick else (0.8,)):
             for integ in ("velocity_verlet", "semi_implicit_euler"):
+                # what the code refuses and warns about for such a scene (simulation._time_step)
+                law = dict(k_n=k_n, k_t=k_t, e_n=e_n, ct_ratio=math.sqrt(k_t / k_n))
+                refuse = timestep.DT_SAFETY * timestep.pair_limit(law, (R, m, inertia), integ, mu > 0)
+                warn = (timestep.DT_SAFETY * timestep.pack_limit(law, (R, m, inertia), integ, mu > 0)
+                        if n_grains > 2 else math.nan)
                 lsys = linear_system(cfg, k_n, k_t, e_n, mu)
                 lin = linear_limit(lsys, integ, 0.05 * pair_limit, 3 * pair_limit)
                 lin_run = linear_limit(lsys, integ, 0.05 * pair_limit, 3 * pair_limit,
@@ -356,7 +254,7 @@ def critical_cases(quick: bool):
                 out.append({"case": label, "e_n": e_n, "integrator": integ, "linear_limit": lin,
                             "linear_at_run_criterion": lin_run,
                             "undamped_2_over_omega_max": 2 / omega_max, "pair_limit": pair_limit,
-                            "refusal_dt": refuse, "measured": measured, "grains": n_grains})
+                            "refusal_dt": refuse, "warning_dt": warn, "measured": measured, "grains": n_grains})
     return out
 
 
@@ -709,26 +607,37 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
              "guard stops it. *Linear limit*: the dt where the spectral radius of the code's own one-step map "
              "(VV with the predicted dashpot velocity, or SIE) for the linearised springs and dashpots passes 1. "
              "*Pair limit*: SPEC 4's 2/omega_0 = 2/sqrt(k_n/m*) for two grains. *Refusal*: the largest dt the code "
-             f"accepts, DT_SAFETY = {simulation.DT_SAFETY} of 2/sqrt(k_n/m*) of the lightest pair of the scene "
-             "(a single grain: m* = m).\n\n"
+             f"accepts (`pdcdem/timestep.py`), DT_SAFETY = {timestep.DT_SAFETY} of the linear limit of two grains in "
+             "contact, sticking when mu > 0 (a scene with walls or more than two grains, where contacts last). "
+             f"*Warning*: the dt above which a scene of more than two grains is warned, DT_SAFETY of the linear limit "
+             "of a dense hexagonal pack of its grains.\n\n"
              "| configuration | e_n | integrator | linear limit [s] | measured blow-up [s] | 2/omega_max | "
-             "pair limit | refusal dt | blow-up / refusal |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
+             "pair limit | refusal dt | blow-up / refusal | warning dt | blow-up / warning |\n"
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
     for c in res["critical"]:
         meas = ", ".join(f"{m.upper()} {v:.4g}" for m, v in c["measured"].items())
-        margin = min(c["measured"].values()) / c["refusal_dt"]
+        low = min(c["measured"].values())
+        warn = c.get("warning_dt", math.nan)
         t.append(f"| {c['case']} | {c['e_n']:g} | {c['integrator']} | {c['linear_limit']:.4g} | {meas} | "
                  f"{c['undamped_2_over_omega_max']:.4g} | {c['pair_limit']:.4g} | {c['refusal_dt']:.4g} | "
-                 f"**{margin:.2f}** |\n")
-    worst = min((min(c["measured"].values()) / c["refusal_dt"] for c in res["critical"]), default=math.nan)
-    t.append(f"\nSmallest margin blow-up / refusal: {worst:.2f}. " +
-             ("The refusal threshold sits below every measured blow-up." if worst > 1 else
-              "**The refusal threshold does not sit below every measured blow-up**: a scene can pass the dt check "
-              "and still blow up (see the rows with a margin below 1).") +
-             " The pair limit counts one normal spring; a grain with several contacts, and above all the tangential "
-             "springs acting on the spin (J = m R^2/2, lever R: the rotational mode of a sticking contact is faster "
-             "than its normal mode), have higher frequencies, and velocity Verlet integrates the tangential springs "
-             "with its predicted velocity (xi += v_pred dt), which the linear analysis shows lowers its limit below "
-             "SIE's. Above the limit a contact that can open or slide need not end in NaN: the oscillation saturates "
+                 f"**{low / c['refusal_dt']:.2f}** | " + (f"{warn:.4g} | **{low / warn:.2f}** |\n" if warn == warn
+                                                           else "- | - |\n"))
+    guarded = [min(c["measured"].values()) / (c["warning_dt"] if c.get("warning_dt", math.nan) == c.get(
+        "warning_dt", math.nan) else c["refusal_dt"]) for c in res["critical"]]
+    refused = [min(c["measured"].values()) / c["refusal_dt"] for c in res["critical"]]
+    t.append(f"\nSmallest margin blow-up / refusal: {min(refused, default=math.nan):.2f}; blow-up over the lower "
+             f"of refusal and warning: {min(guarded, default=math.nan):.2f}. " +
+             ("Every measured blow-up lies above the threshold the code refuses or warns at. " if min(guarded) > 1 else
+              "**A measured blow-up lies below the threshold the code refuses or warns at** (rows with a margin "
+              "below 1). ") +
+             "SPEC 4's pair limit counts one normal spring; a grain with several contacts, and above all the "
+             "tangential springs acting on the spin (J = m R^2/2, lever R: the rotational mode of a sticking contact "
+             "is faster than its normal mode), have higher frequencies, and velocity Verlet integrates the tangential "
+             "springs with its predicted velocity (xi += v_pred dt), which the linear analysis shows lowers its limit "
+             "below SIE's. So the code takes its thresholds from the same linear analysis of its own scheme. The "
+             "dense-pack limit only warns: a scene's packing is not known before it runs, and the paper's shear cell "
+             "at 15 steps per collision is below it while a dilute flow at 10 would be refused for a density it never "
+             "reaches. Above the limit a contact that can open or slide need not end in NaN: the oscillation saturates "
              "when it reaches the overlap or the Coulomb cap, and the spin then chatters from step to step at the cap "
              "(energy pumped in by the scheme, dissipated by friction): no guard sees it.\n\n")
     t.append("## Extreme cases\n\n| case | expected | observed | pass |\n| --- | --- | --- | --- |\n")
