@@ -159,6 +159,11 @@ SCHEMA: tuple[Key, ...] = (
     Key("output", "surface_force_time", FLOAT, 4e-3, "s", "impact: time at which the force along the contact surface is saved.",
         _non_negative),
     Key("output", "progress", bool, True, "-", "Rank-0 progress bar on long runs."),
+    # --- neighbour lists
+    Key("neighbours", "skin", OPT_FLOAT, None, "m",
+        "Verlet skin: neighbour lists and halos reach this far beyond the interaction range and are kept "
+        "(no folding, migration or new halo) until a grain has moved half of it; default 0.3 x the smallest "
+        "radius; 0 rebuilds every step.", _non_negative),
     # --- guards
     Key("guards", "max_overlap_fraction", FLOAT, 0.2, "-",
         "Stop when a grain overlap exceeds this fraction of the smaller radius (small-deformation limit).",

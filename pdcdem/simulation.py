@@ -4,6 +4,13 @@ The scene's method picks the DEM or DCDEM kernel, its boundary adds walls or Lee
 its outputs add recorders; nothing else is built or compiled. The step is the same on every
 rank count: forces on each owned grain are summed over neighbours in global-id order, so
 1 and 2 ranks give the same bits.
+
+Neighbour lists and halos are Verlet lists (neighbours.skin): built with the reach widened by
+the skin and kept until a grain has moved half of it, a decision taken collectively, so every
+rank rebuilds at the same step. Only a build folds grains into the cell, migrates them and
+balances the strips; in between, the halo copies are refreshed in place every step. The
+schedule depends on the trajectory alone, and a checkpoint stores the positions of the last
+build, so a restarted run rebuilds (and folds) exactly where the uninterrupted one does.
 """
 from __future__ import annotations
 
@@ -20,7 +27,7 @@ from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OV
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
 from .physics.law import damping_beta, make_law
 from .scene import Scene, SceneError
-from .state import Assembled, Grains, Halo
+from .state import Assembled, Grains
 
 # Test hook only: "RANK:STEP:nan|raise" makes one rank go bad at one step (a grain's velocity
 # becomes NaN, or an exception), because no scene input fails on a single rank; the failure
@@ -28,6 +35,8 @@ from .state import Assembled, Grains, Halo
 TEST_FAULT = "PDCDEM_TEST_FAULT"
 
 DT_SAFETY = 0.5  # refuse dt above this fraction of the explicit limit 2/omega_0
+# default Verlet skin, in units of the smallest radius: fewer rebuilds against longer lists
+SKIN_RADII = 0.3
 
 
 class SimulationError(RuntimeError):
@@ -70,8 +79,10 @@ class Simulation:
         # largest centre distance at which two grains interact, plus the candidate search
         self.margin = ds_max * (2.0 if self.candidate else 1.0)
         self.reach = 2.0 * r_max + self.margin + 1e-12
+        skin = scene["neighbours.skin"]
+        self.skin = float(SKIN_RADII * radius.min() if skin is None else skin)
         y_range = (float(pos[:, 1].min()) - r_max, float(pos[:, 1].max()) + r_max)
-        self.strips = Strips(self.comm, self.box, self.reach, y_range)
+        self.strips = Strips(self.comm, self.box, self.reach + self.skin, y_range)
         self.walls = self._walls()
         mine = np.flatnonzero(self.strips.owner(pos[:, 1]) == self.strips.rank)
         self.grains = Grains.create(pos[mine], vel[mine], radius[mine], mass[mine], inertia[mine],
@@ -86,8 +97,11 @@ class Simulation:
         self.stop_signal = self.stop_requested = False
         fault = os.environ.get(TEST_FAULT, "").split(":")
         self._fault = (int(fault[1]), fault[2]) if len(fault) == 3 and int(fault[0]) == self.strips.rank else None
-        self._place_points()
-        self.halo = self.strips.halo(self.grains, self.t)
+        self.rebuilds = 0  # list builds on this rank (the same count on every rank)
+        self._balanced_at = 0
+        self.contact_points = np.zeros(len(self.grains), np.int64)
+        self._build(0)
+        self._refresh()
         self.compute_forces(dt_hist=0.0)
 
     # ---- assembly from the scene
@@ -144,12 +158,6 @@ class Simulation:
         recorder.start(self)
 
     # ---- one step
-    def _place_points(self):
-        if self.dcdem:
-            from .physics.surface import place_surface_points
-            g = self.grains
-            place_surface_points(g.pos, g.angle, g.radius, len(g), g.points)
-
     def _move(self, h):
         from .physics.integrate import drift
         g = self.grains
@@ -161,21 +169,66 @@ class Simulation:
         kick(len(g), g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, h)
 
     def _after_move(self):
-        """Rigid surface points follow their grain; grains fold into the cell, migrate and
-        the halo is rebuilt for the new positions."""
+        """Rebuild the lists and the halo if a grain has moved too far (folding, migrating and
+        balancing then), else refresh the halo copies in place; surface points follow."""
         t0 = time.perf_counter()
         if self._fault and self.step_count == self._fault[0]:
             if self._fault[1] == "raise":
                 raise RuntimeError(f"{TEST_FAULT}: fault injected at step {self.step_count}")
             self.grains.vel[:1] = np.nan
-        self._place_points()
-        self.strips.apply_box(self.grains, self.t)
+        lists = self.timers["neighbours"]
+        if self._rebuild_due():
+            self._rebuild()
+        self._refresh()
+        self.timers["halo"] += time.perf_counter() - t0 - (self.timers["neighbours"] - lists)
+
+    def _rebuild_due(self) -> bool:
+        """Collective: some grain may have come within reach of one not in its list. A pair's
+        distance changes by at most the two grains' displacements since the build, plus, across
+        the Lees-Edwards seam, the growth of dX; the lists hold pairs up to one skin beyond reach."""
+        if self.skin == 0.0 or self.strips.edges_moved:
+            return True
+        from .physics.neighbours import max_displacement
+        g = self.grains
+        moved = self.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
+        seam = abs(self.box.le_velocity) * (self.t - self.t_build) if self.strips.ring else 0.0
+        return not 2.0 * moved + seam <= self.skin  # not <=: a NaN displacement rebuilds too
+
+    def _rebuild(self):
+        g = self.grains
+        self.strips.apply_box(g, self.t)
         every = self.scene["parallel.balance_every"]
-        if every and self.step_count % every == 0:  # the same steps on every rank: collective
-            self.strips.balance(self.grains.pos[:, 1], 1.0 + self.contact_points)
-        self.grains = self.strips.migrate(self.grains)
-        self.halo = self.strips.halo(self.grains, self.t)
-        self.timers["halo"] += time.perf_counter() - t0
+        if every and self.step_count - self._balanced_at >= every:  # at the same builds on every rank
+            self._balanced_at = self.step_count
+            self.strips.balance(g.pos[:, 1], 1.0 + self.contact_points)
+        self.grains = self.strips.migrate(g)
+        self.grains.pos_ref[:] = self.grains.pos
+        self._build(self.step_count)
+
+    def _build(self, step: int):
+        """Halo and neighbour lists for the positions at the build of `step` (pos_ref), into
+        new assembled arrays; a restart calls it with the checkpoint's last build."""
+        from .physics.neighbours import neighbour_lists
+        g = self.grains
+        self.build_step, self.t_build = step, step * self.dt
+        self.plan, halo, halo_ref = self.strips.build_halo(g, self.t_build)
+        t0 = time.perf_counter()
+        self.asm = Assembled.around(g, halo)
+        self.lists = None
+        if len(g):
+            ref = np.concatenate([g.pos_ref, halo_ref])
+            self.lists = neighbour_lists(ref, self.asm.radius, self.asm.gid, len(g), len(self.asm),
+                                         self.margin + self.skin, self.reach + self.skin)
+        self.rebuilds += 1
+        self.timers["neighbours"] += time.perf_counter() - t0
+
+    def _refresh(self):
+        """Halo copies from their owners' current state; rigid surface points follow their grain."""
+        asm = self.asm
+        self.strips.refresh_halo(self.plan, asm, self.t)
+        if self.dcdem:
+            from .physics.surface import place_surface_points
+            place_surface_points(asm.pos, asm.angle, asm.radius, len(asm), asm.points)
 
     def step(self):
         t0 = time.perf_counter()
@@ -213,11 +266,9 @@ class Simulation:
             r.after_step(self)
 
     def compute_forces(self, dt_hist: float):
-        from .physics.neighbours import neighbour_lists
         t0 = time.perf_counter()
-        g = self.grains
-        asm = Assembled.of(g, self.halo)
-        n_own, n_all = len(g), len(asm.gid)
+        g, asm = self.grains, self.asm
+        n_own = len(g)
         g.force[:] = 0.0
         g.torque[:] = 0.0
         self.wall_force[:] = 0.0
@@ -225,7 +276,7 @@ class Simulation:
         new = self._fresh_history(n_own)
         self.contact_points = np.zeros(n_own, np.int64)
         if n_own:
-            start, index = neighbour_lists(asm.pos, asm.radius, asm.gid, n_own, n_all, self.margin, self.reach)
+            start, index = self.lists
         t1 = time.perf_counter()
         if n_own and self.dcdem:
             from .physics.dcdem import dcdem_pair_forces
@@ -323,14 +374,18 @@ class Simulation:
         tangential springs saved, and the step count. Forces are not recomputed, so the next
         step is bit for bit the one the uninterrupted run takes. Rigid surface points are
         rebuilt from position and angle; wall_force reads zero until the next step."""
-        y = checkpoint.grains["pos"][:, 1]
+        # owners, halo and lists as the uninterrupted run had them since its last build: chosen
+        # by the positions at that build, with nothing folded or migrated since
+        y = checkpoint.grains["pos_ref"][:, 1]
         mine = np.flatnonzero(self.strips.owner(y) == self.strips.rank)
         self.grains = checkpoint.rows_for(mine, self.n_points, self.slots)
         self.step_count = checkpoint.step
         self.t = self.step_count * self.dt
         self.wall_force[:] = 0.0
-        self._place_points()
-        self.halo = self.strips.halo(self.grains, self.t)
+        self.contact_points = np.zeros(len(self.grains), np.int64)
+        self._balanced_at = self.step_count
+        self._build(checkpoint.build_step)
+        self._refresh()
 
     # ---- running
     def log(self, text):

@@ -1,8 +1,10 @@
 """Structure-of-arrays storage of grains and their surface points, keyed by global id.
 
 `Grains` holds the grains a rank owns, with everything that must travel when a grain
-migrates (state, surface points, tangential-spring history). `Halo` holds read-only copies
-of other grains (from neighbour strips or periodic images) that the force kernels read.
+migrates (state, surface points, tangential-spring history, the position at the last
+neighbour-list build). `Halo` holds read-only copies of other grains (from neighbour strips
+or periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
+the force kernels read, allocated at each list build and updated in place between builds.
 Rows can be packed into one float64 matrix per message (ids are exact below 2**53).
 """
 from __future__ import annotations
@@ -23,6 +25,7 @@ OWNED = {
     "points": (("P", 2), np.float64),
     "h_n": ((), np.int32), "h_partner": (("K",), np.int64), "h_point": (("K",), np.int32),
     "h_xi": (("K",), np.float64),
+    "pos_ref": ((2,), np.float64),  # position at the last neighbour-list build
 }
 HALO = ("gid", "pos", "vel", "angle", "spin", "radius", "mass", "points")
 
@@ -90,6 +93,7 @@ class Grains(_Rows):
                 angle=np.zeros(n) if angle is None else angle,
                 spin=np.zeros(n) if spin is None else spin)
         g.h_partner[:] = -9
+        g.pos_ref[:] = g.pos
         return g
 
     def empty_history(self):
@@ -105,7 +109,10 @@ class Halo(_Rows):
 
 @dataclasses.dataclass
 class Assembled:
-    """Owned grains followed by halo grains, as the force kernels read them."""
+    """Owned grains (rows [0, n_own)) followed by halo grains, as the force kernels read them.
+
+    Allocated at a list build; the owned grains' fields of HALO then become views of the first
+    rows, so integrating them updates these arrays, and the halo rows are refreshed in place."""
     n_own: int
     gid: np.ndarray
     pos: np.ndarray
@@ -117,5 +124,12 @@ class Assembled:
     points: np.ndarray
 
     @classmethod
-    def of(cls, own: Grains, halo: Halo) -> "Assembled":
-        return cls(len(own), *(np.concatenate([getattr(own, f), getattr(halo, f)]) for f in HALO))
+    def around(cls, own: Grains, halo: Halo) -> "Assembled":
+        """Owned and halo rows in new arrays, the owned grains' fields rebound to views of them."""
+        asm = cls(len(own), *(np.concatenate([getattr(own, f), getattr(halo, f)]) for f in HALO))
+        for f in HALO:
+            setattr(own, f, getattr(asm, f)[:len(own)])
+        return asm
+
+    def __len__(self):
+        return len(self.gid)

@@ -2,11 +2,13 @@
 
 NAME.checkpoint.h5 (one file, replaced at every snapshot):
   attrs                    format = "pdcdem-checkpoint", format_version, step, time, dt,
-                           n_grains, scene_toml, code_version, writer, ranks, snapshot_file,
-                           complete = 1 (set last)
+                           build_step (of the last neighbour-list build), n_grains, scene_toml,
+                           code_version, writer, ranks, snapshot_file, complete = 1 (set last)
   /grains/<field>          [id] in global-id order: gid, pos, vel, angle, spin, radius, mass,
                            inertia, force, torque (the forces of the last step: a restart does
                            not recompute them, so velocity Verlet continues bit for bit),
+                           pos_ref (position at the last list build: a restart rebuilds that
+                           build's halo and lists and keeps its rebuild schedule),
                            h_n (tangential springs per grain)
   /grains/history/<field>  partner, point, xi: the springs of all grains, h_n[i] of them for
                            grain i, in id order (compressed-row layout, no empty slots)
@@ -32,14 +34,15 @@ import numpy as np
 from .. import __version__
 from .collective import H5Set, id_blocks
 
-FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 1
+FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 2
 # checkpoint field -> (Grains attribute, per-grain shape, dtype)
 FIELDS = {
     "gid": ("gid", (), np.int64), "pos": ("pos", (2,), np.float64), "vel": ("vel", (2,), np.float64),
     "angle": ("angle", (), np.float64), "spin": ("spin", (), np.float64),
     "radius": ("radius", (), np.float64), "mass": ("mass", (), np.float64),
     "inertia": ("inertia", (), np.float64), "force": ("force", (2,), np.float64),
-    "torque": ("torque", (), np.float64), "h_n": ("h_n", (), np.int32),  # h_n last: the slots follow it
+    "torque": ("torque", (), np.float64), "pos_ref": ("pos_ref", (2,), np.float64),
+    "h_n": ("h_n", (), np.int32),  # h_n last: the slots follow it
 }
 HISTORY = {"partner": ("h_partner", np.int64), "point": ("h_point", np.int32), "xi": ("h_xi", np.float64)}
 # scene keys a restart may change: they do not alter the trajectory
@@ -77,7 +80,7 @@ def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file:
     hset.clear()
     with hset.open("w") as h:
         h.attrs("/", {"format": FORMAT, "format_version": FORMAT_VERSION, "step": sim.step_count,
-                      "time": sim.t, "dt": sim.dt, "n_grains": n_total, "scene_toml": sim.scene.to_toml(),
+                      "time": sim.t, "dt": sim.dt, "build_step": sim.build_step, "n_grains": n_total, "scene_toml": sim.scene.to_toml(),
                       "code_version": __version__, "writer": kind, "ranks": strips.size,
                       "snapshot_file": snapshot_file, "complete": 0})
         h.set_block(offset, len(rows), n_total)
@@ -115,6 +118,7 @@ class Checkpoint:
     step: int
     time: float
     dt: float
+    build_step: int    # the step of the last neighbour-list build
     scene_toml: str
     snapshot_file: str
     grains: dict       # field -> array, all grains in id order
@@ -186,7 +190,7 @@ def read_checkpoint(path: Path, scene=None, dt: float | None = None) -> Checkpoi
                     state[key] = d[()]
                 recorders[rec] = state
             ck = Checkpoint(path, int(f.attrs["step"]), float(f.attrs["time"]), float(f.attrs["dt"]),
-                            str(f.attrs["scene_toml"]), str(f.attrs["snapshot_file"]), grains, history, recorders)
+                            int(f.attrs["build_step"]), str(f.attrs["scene_toml"]), str(f.attrs["snapshot_file"]), grains, history, recorders)
     except CheckpointError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError) as e:

@@ -1,75 +1,95 @@
-"""Halo rows: the read-only grain fields (state.HALO order) packed one float64 row per grain.
+"""Halo rows: the grain fields a halo copy needs, packed one float64 row per grain.
 
-    column 0 gid | 1-2 pos | 3-4 vel | 5 angle | 6 spin | 7 radius | 8 mass | 9.. points (x0, y0, x1, y1, ...)
+A halo is fixed at each neighbour-list build and refreshed every step in between, so it
+travels in two kinds of rows:
 
-The same layout as `Halo.pack`, written by one numba loop instead of a numpy call per field
-(the halo is rebuilt every step, so its Python overhead is paid every step). MPI-free: the
-strips hand these buffers to mpi4py. A plain copy is exact; a moved copy (periodic image,
-Lees-Edwards image) uses the same arithmetic on every rank count, so images agree to the bit.
+    static (at a build)      0 gid | 1 radius | 2 mass | 3-4 position at the build
+    state (every step)       0-1 pos | 2-3 vel | 4 angle | 5 spin
+
+Surface points are not sent: the receiver places them from position and angle, as the owner
+does (the same arithmetic on every rank count). Numba loops instead of a numpy call per field,
+because the state rows are packed every step. MPI-free: the strips hand these buffers to mpi4py.
+A plain copy is exact (no +0.0 is added, so even the sign of a zero survives); a moved copy
+(periodic image, Lees-Edwards image) uses the same arithmetic on every rank count, so images
+agree to the bit.
 """
 import numpy as np
 from numba import njit
 
-HEAD = 9  # columns before the surface points
-
-
-def halo_width(n_points: int) -> int:
-    return HEAD + 2 * n_points
+STATIC_WIDTH = 5
+STATE_WIDTH = 6
 
 
 @njit(cache=True)
-def pack_halo(sel, gid, pos, vel, angle, spin, radius, mass, points, out, row0, dx, dy, du, seam_length):
-    """Write grains sel into out[row0:row0+len(sel)].
+def seam_wrap(sel, pos_ref, dx, length):
+    """The x wrap (-L, 0 or +L) that brings each Lees-Edwards image pos_ref[sel] + dx back
+    into [0, L) at the build; kept for the copy until the next build, so the image moves
+    continuously with dX(t) instead of jumping by L."""
+    wrap = np.zeros(len(sel))
+    for k in range(len(sel)):
+        x = pos_ref[sel[k], 0] + dx
+        if x >= length:
+            wrap[k] = -length
+        elif x < 0.0:
+            wrap[k] = length
+    return wrap
 
-    seam_length > 0: the Lees-Edwards image one cell up or down, moved by (dx, dy) with x
-    velocity + du, x wrapped back into [0, seam_length) and the points following by the
-    grain's actual x change. Otherwise dx != 0 gives a periodic x image and dx = 0 an exact
-    copy (no +0.0 is added, so even the sign of a zero survives).
-    """
-    n_p = points.shape[1]
+
+@njit(inline="always")
+def _moved(x, y, dx, dy, wrap, seam):
+    if seam:
+        x = x + dx
+        if wrap != 0.0:
+            x = x + wrap
+        y = y + dy
+    return x, y
+
+
+@njit(cache=True)
+def pack_static(sel, wrap, gid, radius, mass, pos_ref, out, dx, dy, seam):
+    """Static rows of grains sel: id, radius, mass and the (moved) position at the build."""
     for k in range(len(sel)):
         a = sel[k]
-        r = row0 + k
-        out[r, 0] = gid[a]
-        out[r, 1] = pos[a, 0]
-        out[r, 2] = pos[a, 1]
-        out[r, 3] = vel[a, 0]
-        out[r, 4] = vel[a, 1]
-        out[r, 5] = angle[a]
-        out[r, 6] = spin[a]
-        out[r, 7] = radius[a]
-        out[r, 8] = mass[a]
-        for i in range(n_p):
-            out[r, HEAD + 2 * i] = points[a, i, 0]
-            out[r, HEAD + 2 * i + 1] = points[a, i, 1]
-        if seam_length > 0.0:
-            x = pos[a, 0] + dx
-            if x >= seam_length:
-                x -= seam_length
-            if x < 0.0:
-                x += seam_length
-            shift = x - pos[a, 0]
-            out[r, 1] = x
-            out[r, 2] += dy
-            out[r, 3] += du
-            for i in range(n_p):
-                out[r, HEAD + 2 * i] += shift
-                out[r, HEAD + 2 * i + 1] += dy
-        elif dx != 0.0:
-            out[r, 1] += dx
-            for i in range(n_p):
-                out[r, HEAD + 2 * i] += dx
+        out[k, 0] = gid[a]
+        out[k, 1] = radius[a]
+        out[k, 2] = mass[a]
+        out[k, 3], out[k, 4] = _moved(pos_ref[a, 0], pos_ref[a, 1], dx, dy, wrap[k], seam)
 
 
 @njit(cache=True)
-def image_rows(rows, sel, dx, out, row0):
-    """Copies of rows[sel] moved by dx in x (periodic images of received halo rows)."""
-    w = rows.shape[1]
+def pack_state(sel, wrap, pos, vel, angle, spin, out, dx, dy, du, seam):
+    """State rows of grains sel; seam: the Lees-Edwards image, moved by (dx + wrap, dy) with
+    x velocity + du."""
     for k in range(len(sel)):
+        a = sel[k]
+        out[k, 0], out[k, 1] = _moved(pos[a, 0], pos[a, 1], dx, dy, wrap[k], seam)
+        out[k, 2] = vel[a, 0] + du if seam else vel[a, 0]
+        out[k, 3] = vel[a, 1]
+        out[k, 4] = angle[a]
+        out[k, 5] = spin[a]
+
+
+@njit(cache=True)
+def unpack_state(rows, row0, pos, vel, angle, spin):
+    for k in range(rows.shape[0]):
         r = row0 + k
-        s = sel[k]
-        for c in range(w):
-            out[r, c] = rows[s, c]
-        out[r, 1] = rows[s, 1] + dx
-        for c in range(HEAD, w, 2):
-            out[r, c] = rows[s, c] + dx
+        pos[r, 0] = rows[k, 0]
+        pos[r, 1] = rows[k, 1]
+        vel[r, 0] = rows[k, 2]
+        vel[r, 1] = rows[k, 3]
+        angle[r] = rows[k, 4]
+        spin[r] = rows[k, 5]
+
+
+@njit(cache=True)
+def copy_images(src, shift, row0, pos, vel, angle, spin):
+    """Rows row0.. become the periodic x images (x + shift) of rows src (owned or received)."""
+    for k in range(len(src)):
+        r = row0 + k
+        s = src[k]
+        pos[r, 0] = pos[s, 0] + shift[k]
+        pos[r, 1] = pos[s, 1]
+        vel[r, 0] = vel[s, 0]
+        vel[r, 1] = vel[s, 1]
+        angle[r] = angle[s]
+        spin[r] = spin[s]

@@ -5,6 +5,11 @@ made here without messages). In y the ranks form a chain (walls, open) or a ring
 (Lees-Edwards), whose closing link carries the shift dX(t) and the velocity jump. One rank
 is the same code: its ring neighbour is itself.
 
+The halo is fixed when the neighbour lists are built (`build_halo`, with the reach widened by
+the Verlet skin) and refreshed in place every step in between (`refresh_halo`); folding,
+migration and load balance happen only at builds, so between them a grain may stray up to
+half the skin out of its strip and out of the cell.
+
 All messages are buffer-based (numpy rows packed by `state` and `rows`), never pickled objects.
 The 1-rank and N-rank runs give the same bits because a halo row is an exact copy, images are
 made by the same arithmetic on every rank count, and the kernels sum forces in global-id order.
@@ -18,7 +23,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..state import Grains, Halo
-from .rows import HEAD, halo_width, image_rows, pack_halo
+from .rows import STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, unpack_state
 
 
 class DecompositionError(ValueError):
@@ -65,7 +70,8 @@ class Strips:
     """
 
     def __init__(self, comm, box: Box, reach: float, y_range: tuple[float, float] | None = None):
-        """reach: interaction range (largest centre distance at which grains interact)."""
+        """reach: halo width, the interaction range (largest centre distance at which grains
+        interact) plus the Verlet skin."""
         self.comm, self.box, self.reach = comm, box, reach
         self.rank, self.size = comm.Get_rank(), comm.Get_size()
         if box.periodic_x and box.length_x <= 2.0 * reach:
@@ -97,9 +103,14 @@ class Strips:
             most = max(1, int(span / self.reach)) if math.isfinite(span) else self.size - 1
             raise DecompositionError(
                 f"{self.size} strips: strip {k} is {height[k]:.4g} m high, less than the interaction range "
-                f"{self.reach:.4g} m (2 R_max + candidate margin), so a grain could reach past its neighbour "
-                f"strip; use fewer ranks (at most {most} for this cell) or a taller cell")
+                f"{self.reach:.4g} m (2 R_max + candidate margin + neighbours.skin), so a grain could reach past "
+                f"its neighbour strip; use fewer ranks (at most {most} for this cell) or a taller cell")
         self.edges = edges
+
+    @property
+    def edges_moved(self) -> bool:
+        """The edges moved since the last migration (the same on every rank: `balance` is collective)."""
+        return self._edges_moved
 
     def owner(self, y: np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self.edges, y, side="right") - 1, 0, self.size - 1)
@@ -228,90 +239,115 @@ class Strips:
         return recv
 
     # ---- halo: copies of grains within reach of this strip, from the neighbour strips
-    def halo(self, g: Grains, t: float) -> Halo:
-        """Grains of the neighbour strips within reach of this strip (through the Lees-Edwards
-        seam where the ring closes) and the periodic x images of those and of the owned grains
-        within reach of the x seam, with their surface points. One non-blocking exchange per
-        step with each neighbour strip, of packed rows (rows.py)."""
+    def build_halo(self, g: Grains, t_build: float) -> tuple["HaloPlan", Halo, np.ndarray]:
+        """Fix the halo for the neighbour lists built now: the grains of the neighbour strips
+        within reach of this strip (through the Lees-Edwards seam where the ring closes) and
+        the periodic x images of those and of the owned grains within reach of the x seam,
+        all chosen by the positions at the build (g.pos_ref; a restart rebuilds the halo of
+        the uninterrupted run from them). Returns the plan for `refresh_halo`, the halo's
+        fixed fields (gid, radius, mass; the rest is written by each refresh) and the halo's
+        positions at the build, for the list build. One exchange of static rows (rows.py)
+        with each neighbour strip."""
         t0 = MPI.Wtime()
-        received = self._exchange_y(g, t) if (self.ring or self.size > 1) else []
-        halo = self._unpack(self._with_x_images(g, received), g)
+        plan = HaloPlan(t_build)
+        received = self._build_y(g, plan) if (self.ring or self.size > 1) else np.empty((0, STATIC_WIDTH))
+        fields = [received[:, 0].astype(np.int64), received[:, 1], received[:, 2], received[:, 3:5]]
+        if self.box.periodic_x:
+            L, reach = self.box.length_x, self.reach
+            # owned rows, then received rows: the assembled order the images refer to
+            every = [np.concatenate([own, got]) for own, got in zip((g.gid, g.radius, g.mass, g.pos_ref), fields)]
+            x = every[3][:, 0]
+            src = [np.flatnonzero(x < reach), np.flatnonzero(x >= L - reach)]
+            plan.image_src = np.concatenate(src)
+            plan.image_shift = np.concatenate([np.full(len(src[0]), L), np.full(len(src[1]), -L)])
+            images = [f[plan.image_src] for f in every]
+            images[3][:, 0] += plan.image_shift
+            fields = [np.concatenate([got, img]) for got, img in zip(fields, images)]
+        gid, radius, mass, ref = fields
+        plan.n_halo = len(gid)
+        halo = Halo(g.n_points, g.slots, len(gid), gid=gid, radius=radius, mass=mass)
         self.halo_seconds += MPI.Wtime() - t0
-        return halo
+        return plan, halo, ref
 
-    def _exchange_y(self, g: Grains, t: float) -> list[np.ndarray]:
-        y = g.pos[:, 1]
-        lo, hi = self.edges[self.rank], self.edges[self.rank + 1]
-        width = halo_width(g.n_points)
-        sent, requests, received = {}, [], []
-        # down: my bottom layer goes to the strip below; up: my top layer to the strip above
+    def _seam_move(self, direction: int, t: float, t_build: float) -> tuple[float, float, float]:
+        """(dx, dy, du) of a copy sent through the Lees-Edwards link downwards (-1: the image
+        one cell up) or upwards (+1), at time t for a halo built at t_build: dX grows
+        continuously from dX(t_build) between builds."""
+        s = -float(direction)
+        shift = self.box.le_shift(t_build) + self.box.le_velocity * (t - t_build)
+        return s * shift, s * self.box.length_y, s * self.box.le_velocity
+
+    def _links(self):
+        """(direction, rank, through the Lees-Edwards seam) of the strips this one sends to:
+        -1 my bottom layer to the strip below, +1 my top layer to the strip above."""
         for direction in (-1, +1):
             dest = self.rank + direction
             seam = not 0 <= dest < self.size
-            if seam and not self.ring:
-                continue
+            if not seam or self.ring:
+                yield direction, dest % self.size, seam
+
+    def _build_y(self, g: Grains, plan: "HaloPlan") -> np.ndarray:
+        y = g.pos_ref[:, 1]
+        lo, hi = self.edges[self.rank], self.edges[self.rank + 1]
+        sent, requests = {}, []
+        for direction, dest, seam in self._links():
             sel = np.flatnonzero(y < lo + self.reach) if direction < 0 else np.flatnonzero(y >= hi - self.reach)
-            buf = np.empty((len(sel), width))
-            if seam:  # through the Lees-Edwards link: the image one cell up (going down) or down
-                s = -float(direction)
-                dx, dy, du = s * self.box.le_shift(t), s * self.box.length_y, s * self.box.le_velocity
-                pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points,
-                               buf, 0, dx, dy, du, self.box.length_x)
-            else:
-                pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points,
-                               buf, 0, 0.0, 0.0, 0.0, 0.0)
-            dest %= self.size
+            dx, dy, _ = self._seam_move(direction, plan.t_build, plan.t_build) if seam else (0.0, 0.0, 0.0)
+            wrap = seam_wrap(sel, g.pos_ref, dx, self.box.length_x) if seam else np.zeros(len(sel))
+            buf = np.empty((len(sel), STATIC_WIDTH))
+            pack_static(sel, wrap, g.gid, g.radius, g.mass, g.pos_ref, buf, dx, dy, seam)
+            plan.sends.append((direction, dest, seam, sel, wrap, np.empty((len(sel), STATE_WIDTH))))
             sent[direction] = buf
             if dest != self.rank:
                 requests.append(self.comm.Isend(buf, dest=dest, tag=_HALO_TAG + direction))
-        t0 = MPI.Wtime()
-        for direction in (-1, +1):
-            source = self.rank - direction
-            if not 0 <= source < self.size and not self.ring:
-                continue
-            source %= self.size
+        parts, row, t0 = [], len(g), MPI.Wtime()
+        for direction, source in self._sources():
             if source == self.rank:  # a ring of one rank sends to itself
-                received.append(sent[direction])
-                continue
-            status = MPI.Status()
-            message = self.comm.Mprobe(source=source, tag=_HALO_TAG + direction, status=status)
-            buf = np.empty((status.Get_count(MPI.DOUBLE) // width, width))
-            message.Recv(buf)
-            received.append(buf)
+                buf = sent[direction]
+            else:
+                status = MPI.Status()
+                message = self.comm.Mprobe(source=source, tag=_HALO_TAG + direction, status=status)
+                buf = np.empty((status.Get_count(MPI.DOUBLE) // STATIC_WIDTH, STATIC_WIDTH))
+                message.Recv(buf)
+            plan.recvs.append((direction, source, row, np.empty((len(buf), STATE_WIDTH))))
+            row += len(buf)
+            parts.append(buf)
         MPI.Request.Waitall(requests)
         self.wait_seconds += MPI.Wtime() - t0
-        return received
+        return parts[0] if len(parts) == 1 else (np.concatenate(parts) if parts else np.empty((0, STATIC_WIDTH)))
 
-    def _with_x_images(self, g: Grains, received: list[np.ndarray]) -> np.ndarray:
-        """Received rows followed by the periodic images across the x seam of the owned and
-        received grains within reach of it."""
-        width = halo_width(g.n_points)
-        recv = received[0] if len(received) == 1 else (
-            np.concatenate(received) if received else np.empty((0, width)))
-        if not self.box.periodic_x:
-            return recv
-        L, reach = self.box.length_x, self.reach
-        x, rx = g.pos[:, 0], recv[:, 1]
-        own = ((L, np.flatnonzero(x < reach)), (-L, np.flatnonzero(x >= L - reach)))
-        got = ((L, np.flatnonzero(rx < reach)), (-L, np.flatnonzero(rx >= L - reach)))
-        out = np.empty((len(recv) + sum(len(s) for _, s in own + got), width))
-        out[:len(recv)] = recv
-        row = len(recv)
-        for shift, sel in own:
-            pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points,
-                           out, row, shift, 0.0, 0.0, 0.0)
-            row += len(sel)
-        for shift, sel in got:
-            image_rows(recv, sel, shift, out, row)
-            row += len(sel)
-        return out
+    def _sources(self):
+        """(direction, rank) of the messages this strip receives: direction -1 from the strip
+        above, +1 from the strip below."""
+        for direction in (-1, +1):
+            source = self.rank - direction
+            if 0 <= source < self.size or self.ring:
+                yield direction, source % self.size
 
-    @staticmethod
-    def _unpack(buf: np.ndarray, g: Grains) -> Halo:
-        n, h = len(buf), HEAD
-        return Halo(g.n_points, g.slots, gid=buf[:, 0].astype(np.int64), pos=buf[:, 1:3], vel=buf[:, 3:5],
-                    angle=buf[:, 5], spin=buf[:, 6], radius=buf[:, 7], mass=buf[:, 8],
-                    points=buf[:, h:].reshape(n, g.n_points, 2))
+    def refresh_halo(self, plan: "HaloPlan", asm, t: float):
+        """Write the current state of every halo copy into its row of `asm` (forward
+        communication): the same send lists as at the build, the Lees-Edwards copies at the
+        current dX(t) and with the velocity jump, then the periodic x images. One
+        non-blocking exchange of state rows with each neighbour strip."""
+        t0 = MPI.Wtime()
+        sent, requests = {}, []
+        for direction, dest, seam, sel, wrap, buf in plan.sends:
+            dx, dy, du = self._seam_move(direction, t, plan.t_build) if seam else (0.0, 0.0, 0.0)
+            pack_state(sel, wrap, asm.pos, asm.vel, asm.angle, asm.spin, buf, dx, dy, du, seam)
+            sent[direction] = buf
+            if dest != self.rank:
+                requests.append(self.comm.Isend(buf, dest=dest, tag=_REFRESH_TAG + direction))
+        for direction, source, _, buf in plan.recvs:
+            if source != self.rank:
+                requests.append(self.comm.Irecv(buf, source=source, tag=_REFRESH_TAG + direction))
+        t1 = MPI.Wtime()
+        MPI.Request.Waitall(requests)
+        self.wait_seconds += MPI.Wtime() - t1
+        for direction, source, row, buf in plan.recvs:
+            unpack_state(sent[direction] if source == self.rank else buf, row, asm.pos, asm.vel, asm.angle, asm.spin)
+        copy_images(plan.image_src, plan.image_shift, len(asm) - len(plan.image_src),
+                    asm.pos, asm.vel, asm.angle, asm.spin)
+        self.halo_seconds += MPI.Wtime() - t0
 
     # ---- collective helpers (every scheduling decision must be the same on all ranks)
     def sum(self, values) -> np.ndarray:
@@ -379,8 +415,23 @@ class Strips:
         return recv
 
 
-_HALO_TAG = 10     # + direction (-1, +1): the two halo messages of a step
+_HALO_TAG = 10     # + direction (-1, +1): the two halo messages of a list build
 _MIGRATE_TAG = 20
+_REFRESH_TAG = 30  # + direction: the two state messages of a step
+
+
+@dataclasses.dataclass
+class HaloPlan:
+    """A halo fixed at a list build. sends: (direction, dest, through the seam, owned rows
+    sent, their Lees-Edwards x wrap, state buffer); recvs: (direction, source, first
+    assembled row, state buffer); image_src/image_shift: the assembled rows (owned or
+    received) whose periodic x images fill the last rows, and their x shifts."""
+    t_build: float
+    sends: list = dataclasses.field(default_factory=list)
+    recvs: list = dataclasses.field(default_factory=list)
+    image_src: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
+    image_shift: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    n_halo: int = 0
 
 
 def balanced_edges(work: np.ndarray, lo: float, hi: float, n_strips: int, min_height: float) -> np.ndarray:

@@ -2,7 +2,9 @@
 
 Each owned grain gets the full list of grains (owned or halo) within reach, sorted by global
 id: forces are then summed in an order that does not depend on how grains are spread over
-ranks, which makes 1-rank and 2-rank runs bit-identical.
+ranks, which makes 1-rank and 2-rank runs bit-identical. The lists are Verlet lists: built
+with the reach widened by a skin and kept while no grain has moved half the skin, since a
+listed pair that does not touch adds nothing to the force sums.
 """
 import math
 
@@ -83,3 +85,15 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
     start[n_own] = k
     index = index[:k]
     return start, index
+
+
+@njit(cache=True)
+def max_displacement(pos, pos_ref, n):
+    """Largest |pos[a] - pos_ref[a]| over a < n (0 for none): how far a grain has moved
+    since the lists were built."""
+    m = 0.0
+    for a in range(n):
+        dx = pos[a, 0] - pos_ref[a, 0]
+        dy = pos[a, 1] - pos_ref[a, 1]
+        m = max(m, dx * dx + dy * dy)
+    return math.sqrt(m)
