@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from pdcdem.parallel.rows import HEAD, halo_width, pack_halo
+from pdcdem.parallel.rows import STATE_WIDTH, pack_state
 from pdcdem.parallel.strips import Box, DecompositionError, Strips, balanced_edges
-from pdcdem.state import Grains
+from pdcdem.state import Grains, Halo
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -120,13 +120,24 @@ def test_seam_fold_wraps_x_after_the_shift():
     assert np.all((g.points[0, :, 0] > 0.17) & (g.points[0, :, 0] < 0.23))
 
 
+def _halo(s, g, t_build, t):
+    """The halo of grains g built at t_build and refreshed at t, on one rank."""
+    from pdcdem.state import Assembled
+    plan, halo, ref = s.build_halo(g, t_build)
+    asm = Assembled.around(g, halo)
+    s.refresh_halo(plan, asm, t)
+    n = len(g)
+    return plan, ref, Halo(g.n_points, g.slots, gid=asm.gid[n:], pos=asm.pos[n:], vel=asm.vel[n:],
+                           angle=asm.angle[n:], spin=asm.spin[n:], radius=asm.radius[n:], mass=asm.mass[n:])
+
+
 def test_one_rank_ring_halo_holds_seam_and_x_images():
     reach = 0.05
     s = Strips(MPI.COMM_SELF, LE, reach)
     # near the bottom (and near x = 1), near the top, in the middle
     g = _grains([[0.98, 0.01], [0.5, 0.97], [0.5, 0.5]], [[0.1, 0.0], [0.0, 0.0], [0.0, 0.0]])
     t = 0.15
-    h = s.halo(g, t)
+    _, ref, h = _halo(s, g, t, t)
     images = {(int(i), round(x, 9), round(y, 9)) for i, x, y in zip(h.gid, h.pos[:, 0], h.pos[:, 1])}
     expected = {
         (0, round(0.98 + 0.3 - 1.0, 9), 1.01),  # bottom grain seen one cell up, through the seam
@@ -134,33 +145,51 @@ def test_one_rank_ring_halo_holds_seam_and_x_images():
         (0, round(0.98 - 1.0, 9), 0.01),         # periodic x image of the bottom grain
     }
     assert images == expected
+    assert np.array_equal(ref, h.pos)  # at the build, the positions the lists are built from
     up = np.flatnonzero((h.gid == 0) & (h.pos[:, 1] > 1.0))[0]
     assert h.vel[up, 0] == pytest.approx(0.1 + 2.0)  # the velocity jump U of the image above
     down = np.flatnonzero(h.gid == 1)[0]
     assert h.vel[down, 0] == pytest.approx(-2.0)
-    assert np.allclose(h.points[up] - h.pos[up], g.points[0] - g.pos[0])
     assert s.halo_seconds > 0
+
+
+def test_seam_images_move_with_the_shift_between_builds():
+    """Refreshed after the build, a Lees-Edwards copy follows its grain and the growing dX(t)
+    continuously, keeping the x wrap chosen at the build (here past x = L), with the halo
+    membership unchanged."""
+    s = Strips(MPI.COMM_SELF, LE, 0.05)
+    g = _grains([[0.98, 0.01], [0.5, 0.97]], [[0.1, 0.0], [0.0, 0.0]])
+    plan, _, h0 = _halo(s, g, 0.15, 0.15)
+    g.pos[0] += [0.001, -0.002]  # moved after the build: its copies follow
+    from pdcdem.state import Assembled
+    asm = Assembled.around(g, h0)
+    s.refresh_halo(plan, asm, 0.16)  # dX = 2 x 0.16 = 0.32
+    n = len(g)
+    up = np.flatnonzero((asm.gid[n:] == 0) & (asm.pos[n:, 1] > 0.5))[0] + n
+    assert asm.pos[up] == pytest.approx([0.981 + 0.32 - 1.0, 1.008])
+    down = np.flatnonzero(asm.gid[n:] == 1)[0] + n
+    assert asm.pos[down] == pytest.approx([0.5 - 0.32, -0.03])
+    image = np.flatnonzero((asm.gid[n:] == 0) & (asm.pos[n:, 1] < 0.5))[0] + n
+    assert asm.pos[image] == pytest.approx([0.981 - 1.0, 0.008])
+    assert len(asm) - n == plan.n_halo == 3
 
 
 def test_walls_one_rank_halo_is_x_images_only():
     s = Strips(MPI.COMM_SELF, WALLS, 0.05)
     g = _grains([[0.01, 0.01], [0.5, 0.97], [0.99, 0.5]], np.zeros((3, 2)))
-    h = s.halo(g, 0.0)
+    _, _, h = _halo(s, g, 0.0, 0.0)
     assert sorted(zip(h.gid.tolist(), np.round(h.pos[:, 0], 9).tolist())) == [(0, 1.01), (2, -0.01)]
 
 
-def test_halo_rows_are_exact_copies_in_state_layout():
+def test_state_rows_are_exact_copies():
     g = _grains([[0.3, 0.4], [0.6, 0.7]], [[-0.0, 1e-300], [3.0, -4.0]], n_points=5)
     g.angle[:], g.spin[:] = [0.1, -0.0], [2.0, 3.0]
     sel = np.array([1, 0])
-    out = np.empty((2, halo_width(5)))
-    pack_halo(sel, g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.points, out, 0, 0.0, 0.0, 0.0, 0.0)
-    ref = g.take(sel)
-    from pdcdem.state import Halo
-    expect = Halo(5, 4, **{f: getattr(ref, f) for f in Halo.FIELDS}).pack()
+    out = np.empty((2, STATE_WIDTH))
+    pack_state(sel, np.zeros(2), g.pos, g.vel, g.angle, g.spin, out, 0.0, 0.0, 0.0, False)
+    expect = np.hstack([g.pos[sel], g.vel[sel], g.angle[sel, None], g.spin[sel, None]])
     assert out.tobytes() == expect.tobytes()  # same bits, signs of zero included
-    assert np.signbit(out[1, 3]) and np.signbit(out[0, 5])
-    assert HEAD == 9
+    assert np.signbit(out[1, 2]) and np.signbit(out[0, 4])
 
 
 def _launcher():
