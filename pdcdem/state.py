@@ -125,8 +125,12 @@ class Assembled:
 
     @classmethod
     def around(cls, own: Grains, halo: Halo) -> "Assembled":
-        """Owned and halo rows in new arrays, the owned grains' fields rebound to views of them."""
-        asm = cls(len(own), *(np.concatenate([getattr(own, f), getattr(halo, f)]) for f in HALO))
+        """Owned and halo rows in new arrays, the owned grains' fields rebound to views of them.
+        Surface points are left unset (rigid: placed from position and angle after each build
+        and step), which spares copying every point at each build."""
+        n_all = len(own) + len(halo)
+        fields = [np.concatenate([getattr(own, f), getattr(halo, f)]) for f in HALO[:-1]]
+        asm = cls(len(own), *fields, np.empty((n_all, own.n_points, 2)))
         for f in HALO:
             setattr(own, f, getattr(asm, f)[:len(own)])
         return asm
