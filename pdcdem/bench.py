@@ -85,6 +85,7 @@ def run_case(args) -> dict | None:
     init = time.perf_counter() - t0
     sim.run(args.warm)
     segments, timers, contacts = [], [], []
+    builds = sim.rebuilds
     for _ in range(args.repeats):
         sim.timers = dict.fromkeys(sim.timers, 0.0)
         comm.Barrier()
@@ -97,6 +98,7 @@ def run_case(args) -> dict | None:
         timers.append(max(split, key=lambda t: sum(t.values())))
         # contacts a grain has at the end of the segment (each grain counts its own)
         contacts.append(sim.stats[ST_CONTACTS] / sim.strips.sum([len(sim.grains)])[0])
+    builds = sim.rebuilds - builds  # neighbour-list builds in the timed segments
     peak = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - rss0, op=MPI.SUM)
     with tempfile.TemporaryDirectory() if comm.rank == 0 else _Null() as tmp:
         tmp = comm.bcast(tmp, root=0)
@@ -112,7 +114,8 @@ def run_case(args) -> dict | None:
             "points": s["dcdem.points"] if s.is_dcdem else None, "dt": sim.dt, "steps": args.steps,
             "warm": args.warm, "segments": segments, "median": segments[k], "timers": timers[k],
             "contacts_per_grain": contacts[k], "init": init, "rss_per_grain": peak / n,
-            "output_per_snapshot": out.seconds / SNAPSHOTS}
+            "output_per_snapshot": out.seconds / SNAPSHOTS, "skin": sim.skin,
+            "steps_per_build": args.repeats * args.steps / max(builds, 1)}
 
 
 class _Null:
@@ -380,8 +383,9 @@ def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
             ratio = f"{_rate(d) / _rate(lm):.2f}" if lm else "-"
             out.append(f"| {n} | {lx:g} m x {ly:g} m | {ranks} | " + " | ".join(cells)
                        + f" | {f'{_rate(lm):.3g}' if lm else '-'} | {ratio} |")
-    head = ["| N | method | step | neighbours | contacts | integrate | halo | guard | other | output per snapshot "
-            "| contacts/grain | RSS/grain |", "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    head = ["| N | method | step | neighbours | contacts | integrate | halo | guard | other | steps/build "
+            "| output per snapshot | contacts/grain | RSS/grain |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     known = ("neighbours", "contacts", "integrate", "halo", "guard")
     for ranks in (1, 2):
         out += ["", f"## Where the step time goes, {ranks} rank{'s' * (ranks > 1)} (ms per step, slowest rank)", ""] + head
@@ -395,11 +399,13 @@ def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
                 other = step - sum(t.get(k, 0.0) for k in known)
                 name = "DEM" if method == "dem" else f"DCDEM Np={q}"
                 out.append(f"| {n} | {name} | {step:.3f} | " + " | ".join(f"{t.get(k, 0.0):.3f}" for k in known)
-                           + f" | {other:.3f} | {r['output_per_snapshot'] * 1e3:.1f} ms | {r['contacts_per_grain']:.2f} "
+                           + f" | {other:.3f} | {r.get('steps_per_build', float('nan')):.1f} "
+                           f"| {r['output_per_snapshot'] * 1e3:.1f} ms | {r['contacts_per_grain']:.2f} "
                            f"| {r['rss_per_grain'] / 1024:.1f} KiB |")
-    out += ["", "`neighbours` includes assembling the owned and halo grains into the arrays the kernels read (for "
-            "DCDEM a copy of every surface point, each step); `halo` includes placing the surface points, folding "
-            "the grains into the cell, migration and the halo exchange; `guard` is the per-step collective check "
+    out += ["", "`neighbours`: building the Verlet lists and the arrays of owned and halo grains the kernels read, "
+            "only at list builds (once every `steps/build` steps), averaged over all steps; `halo`: placing the "
+            "surface points, refreshing the halo copies, the collective rebuild test and, at builds, folding "
+            "the grains into the cell, migration and the halo build; `guard` is the per-step collective check "
             "(on 2 ranks it includes waiting for the other rank). "
             "`other`: recorders (energy ledger), Python glue between the timed parts. `output per snapshot`: one "
             "H5MD frame of all grains (collective write, after the timed segments); at the scene's one snapshot per "
@@ -421,7 +427,8 @@ def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
                 "pdcdem's k_n, k_t, mu and dashpots (LAMMPS damps with m_eff gamma, so gamma_n = beta sqrt(k_n/m_eff) "
                 "with m_eff = m/2 between grains and m at a wall, gamma_t = (C_t/C_n) gamma_n), two `fix wall/gran "
                 "hooke/history` planes moving with `shear x`, the same dt and the same steps. LAMMPS keeps a Verlet "
-                "list with a skin (0.25 R, rebuilt when needed); pdcdem rebuilds its cell list every step. Time is "
+                "list with a skin (0.25 R, rebuilt when needed), pdcdem too (`neighbours.skin`, default 0.3 R_min, "
+                "rebuilt when a grain has moved half of it). Time is "
                 "LAMMPS's `Loop time` of each timed `run`, median over the segments."]
     return "\n".join(out) + "\n"
 
@@ -464,24 +471,18 @@ def limits(results, lammps, find, lfind) -> list[str]:
              f"collective guard {share.get('guard', 0):.0%}."]
     lm = lfind(n, 1)
     if lm:
-        lines.append(f"LAMMPS takes {lm['median'] / lm['steps'] * 1e3:.2f} ms a step for the same grains: less "
-                     "than pdcdem's neighbour search alone. pdcdem rebuilds its cell list and every grain's "
-                     "neighbour list each step (the halo is rebuilt each step, so a list of array indices "
-                     "would not survive it); LAMMPS builds a Verlet list with a skin and rebuilds it only "
-                     "when a grain has moved half the skin: here every "
-                     f"{lm.get('steps_per_build') or float('nan'):.0f} steps on average. Closing the "
-                     "gap needs the same: neighbour lists kept by global id and image across steps, a halo "
-                     "one skin wider, and a collective rebuild test on the largest displacement. Forces "
-                     "would not change by a bit (a listed pair that does not touch adds nothing), so 1 and "
-                     "2 ranks would still agree.")
+        lines.append(f"LAMMPS takes {lm['median'] / lm['steps'] * 1e3:.2f} ms a step for the same grains. Both "
+                     "keep Verlet lists with a skin and rebuild them when a grain has moved half the skin: "
+                     f"LAMMPS every {lm.get('steps_per_build') or float('nan'):.0f} steps on average (skin "
+                     f"0.25 R), pdcdem every {d.get('steps_per_build', float('nan')):.0f} (skin "
+                     f"{d.get('skin', float('nan')) * 1e3:.3g} mm).")
     c = find(n, "dcdem", 90, 1)
     if c:
         cs = c["median"] / c["steps"]
         lines.append(f"DCDEM Np = 90 at N = {n}: {cs * 1e3:.2f} ms a step ({cs / step:.1f}x DEM); contact kernels "
                      f"{c['timers'].get('contacts', 0) / cs:.0%}, surface points and halo "
-                     f"{c['timers'].get('halo', 0) / cs:.0%}, neighbour search with the assembly of owned and halo arrays "
-                     f"{c['timers'].get('neighbours', 0) / cs:.0%}: most of that is copying every surface point "
-                     "into the assembled arrays each step, which owned and halo points kept in one buffer would avoid.")
+                     f"{c['timers'].get('halo', 0) / cs:.0%} (mostly placing every grain's surface points, each step), "
+                     f"list builds with the assembly of owned and halo arrays {c['timers'].get('neighbours', 0) / cs:.0%}.")
     two = find(n, "dem", None, 2)
     if two:
         lines.append(f"On 2 ranks (DEM, N = {n}) the halo part is {two['timers'].get('halo', 0) / (two['median'] / two['steps']):.0%} "

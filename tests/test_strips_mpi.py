@@ -72,6 +72,8 @@ def test_one_and_two_ranks_give_the_same_bits(name, method, balance):
         differ = WORLD.bcast(differ)  # every rank fails together instead of waiting for rank 0
         assert not differ, f"1 and 2 ranks differ at step {sim.step_count}: {differ}"
     assert WORLD.bcast(check.bad_steps if WORLD.rank == 0 else None) == []
+    # the neighbour lists were kept over many steps, rebuilt at the same steps on 1 and 2 ranks
+    assert sim.rebuilds == WORLD.bcast(ref.rebuilds if ref is not None else None) <= 2000 / 5
     n = crossings(sim)
     # grains really crossed every seam the scene has, and the edges really moved
     assert n["migrated"] >= 10 and n["x_folds"] >= 5, n

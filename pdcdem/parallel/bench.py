@@ -4,7 +4,7 @@
 
 Runs SCENE for --warm steps (not timed: numba loads, contacts form), then --steps timed
 steps, and prints on rank 0 the grain-steps/s and the share of the step time spent in the
-halo (building and exchanging it) and in migration (with load balance), and how much of
+halo (building it at list builds, refreshing it every step) and in migration (with load balance), and how much of
 those two was spent blocked in MPI calls (waiting for messages, i.e. for the other rank), as
 the slowest rank sees them. A measurement, not a test: numbers depend on the machine and its load.
 """
