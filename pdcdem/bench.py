@@ -465,7 +465,7 @@ def limits(results, lammps, find, lfind) -> list[str]:
         return []
     step = d["median"] / d["steps"]
     share = {k: v / step for k, v in d["timers"].items()}
-    lines = [f"DEM at N = {n} on 1 rank: {step * 1e3:.2f} ms a step, of which the neighbour search "
+    lines = [f"DEM at N = {n} on 1 rank: {step * 1e3:.2f} ms a step, of which the list builds "
              f"{share.get('neighbours', 0):.0%}, the contact kernels {share.get('contacts', 0):.0%}, integration "
              f"{share.get('integrate', 0):.0%}, surface points, folding and halo {share.get('halo', 0):.0%}, the "
              f"collective guard {share.get('guard', 0):.0%}."]
