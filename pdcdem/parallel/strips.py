@@ -77,7 +77,8 @@ class Strips:
         if box.periodic_x and box.length_x <= 2.0 * reach:
             raise DecompositionError(
                 f"domain.length_x = {box.length_x} m is not more than twice the interaction range "
-                f"{reach:.4g} m: a grain would meet two images of one neighbour; make the cell longer")
+                f"{reach:.4g} m (with neighbours.skin): a grain would meet two images of one neighbour; make the "
+                "cell longer or the skin smaller")
         if box.y_boundary == "none":
             lo, hi = y_range if y_range else (0.0, 1.0)
         else:
@@ -104,7 +105,7 @@ class Strips:
             raise DecompositionError(
                 f"{self.size} strips: strip {k} is {height[k]:.4g} m high, less than the interaction range "
                 f"{self.reach:.4g} m (2 R_max + candidate margin + neighbours.skin), so a grain could reach past "
-                f"its neighbour strip; use fewer ranks (at most {most} for this cell) or a taller cell")
+                f"its neighbour strip; use fewer ranks (at most {most} for this cell), a taller cell or a smaller skin")
         self.edges = edges
 
     @property
