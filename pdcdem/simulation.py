@@ -192,7 +192,7 @@ class Simulation:
         g = self.grains
         moved = self.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
         seam = abs(self.box.le_velocity) * (self.t - self.t_build) if self.strips.ring else 0.0
-        return not 2.0 * moved + seam <= self.skin  # not <=: a NaN displacement rebuilds too
+        return 2.0 * moved + seam > self.skin
 
     def _rebuild(self):
         g = self.grains
