@@ -50,10 +50,17 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
         order[fill[cell[a]]] = a
         fill[cell[a]] += 1
 
-    # one sweep, appending to `index` (doubled when full): a count-then-fill pair of sweeps
-    # scanned every cell twice and was ~2x slower at 57k grains
+    # one sweep, appending to `index`, sized for every grain of each owned grain's 3x3 cells
+    # (counted from the cell starts alone): a count-then-fill pair of sweeps scanned every cell
+    # twice and was ~2x slower at 57k grains, and growing `index` inside the sweep ~1.4x
+    bound = 0
+    for a in range(n_own):
+        cx = cell[a] % nx
+        cy = cell[a] // nx
+        for jy in range(max(0, cy - 1), min(ny, cy + 2)):
+            bound += cell_start[min(nx, cx + 2) + nx * jy] - cell_start[max(0, cx - 1) + nx * jy]
     start = np.zeros(n_own + 1, np.int64)
-    index = np.empty(max(64, 4 * n_own), np.int64)
+    index = np.empty(bound, np.int64)
     k = 0
     for a in range(n_own):
         start[a] = k
@@ -71,10 +78,6 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
                     dy = pos[b, 1] - ya
                     reach = ra + radius[b] + margin  # the same sum as the kernels'
                     if dx * dx + dy * dy < reach * reach:
-                        if k == len(index):
-                            grown = np.empty(2 * len(index), np.int64)
-                            grown[:k] = index[:k]
-                            index = grown
                         # insertion sort by global id keeps the list ordered
                         j = k
                         while j > start[a] and gid[index[j - 1]] > gid[b]:
