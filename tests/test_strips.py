@@ -112,6 +112,17 @@ def test_seam_fold_shifts_position_velocity_and_points():
     assert s.le_momentum == pytest.approx(1.5 * (-2.0) + 1.5 * 2.0)
 
 
+def test_folded_copies_are_the_fold_of_apply_box():
+    """Snapshots write folded copies (grains fold only at list builds): the same bits as
+    apply_box, leaving the grains and the counters alone."""
+    s = Strips(MPI.COMM_SELF, LE, 0.05)
+    g = _grains([[0.7, 1.01], [0.3, -0.02], [1.002, 0.5], [0.9, -0.001]], np.full((4, 2), 0.1))
+    pos, vel = s.folded(g.pos, g.vel, 0.15)
+    assert s.counters["le_folds"] == s.counters["x_folds"] == 0 and g.pos[0, 1] == 1.01
+    s.apply_box(g, 0.15)
+    assert pos.tobytes() == g.pos.tobytes() and vel.tobytes() == g.vel.tobytes()
+
+
 def test_seam_fold_wraps_x_after_the_shift():
     s = Strips(MPI.COMM_SELF, LE, 0.05)
     g = _grains([[0.9, -0.001]], [[0.0, 0.0]])

@@ -233,7 +233,10 @@ class Snapshots:
 
     def _write(self, sim):
         g = sim.grains
-        self.output.snapshot(sim.step_count, sim.t, {src: getattr(g, src) for src, *_ in SNAPSHOT_FIELDS.values()})
+        fields = {src: getattr(g, src) for src, *_ in SNAPSHOT_FIELDS.values()}
+        # grains fold back into the cell only at neighbour-list builds: written folded
+        fields["pos"], fields["vel"] = sim.strips.folded(g.pos, g.vel, sim.t)
+        self.output.snapshot(sim.step_count, sim.t, fields)
         self.last_step = sim.step_count
 
     def start(self, sim):

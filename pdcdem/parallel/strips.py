@@ -118,30 +118,44 @@ class Strips:
 
     def apply_box(self, g: Grains, t: float):
         """Fold grains that left the cell back in: x periodic wrap, Lees-Edwards y seam."""
-        if self.ring:
-            dx_le, u = self.box.le_shift(t), self.box.le_velocity
-            for sign, mask in ((-1.0, g.pos[:, 1] >= self.box.length_y), (1.0, g.pos[:, 1] < 0.0)):
-                n = int(np.count_nonzero(mask))
-                if n:
-                    self._shift(g, mask, sign * dx_le, sign * self.box.length_y, sign * u)
-                    self.counters["le_folds"] += n
-                    self.le_momentum += sign * u * float(g.mass[mask].sum())
-        if self.box.periodic_x:
-            old = g.pos[:, 0].copy()
-            g.pos[:, 0] = wrap_x(g.pos[:, 0], self.box.length_x)
-            moved = g.pos[:, 0] != old
-            if moved.any():
-                self.counters["x_folds"] += int(np.count_nonzero(moved))
-                if g.n_points:
-                    g.points[moved, :, 0] += (g.pos[moved, 0] - old[moved])[:, None]
+        old = g.pos.copy()
+        up, down, wrapped = self._fold(g.pos, g.vel, t)
+        for sign, mask in ((-1.0, up), (1.0, down)):
+            n = int(np.count_nonzero(mask))
+            if n:
+                self.counters["le_folds"] += n
+                self.le_momentum += sign * self.box.le_velocity * float(g.mass[mask].sum())
+        self.counters["x_folds"] += int(np.count_nonzero(wrapped))
+        moved = np.flatnonzero(up | down | wrapped)
+        if g.n_points and len(moved):
+            g.points[moved] += (g.pos[moved] - old[moved])[:, None, :]
 
-    def _shift(self, g, mask, dx, dy, du):
-        g.pos[mask, 0] += dx
-        g.pos[mask, 1] += dy
-        g.vel[mask, 0] += du
-        if g.n_points:
-            g.points[mask, :, 0] += dx
-            g.points[mask, :, 1] += dy
+    def folded(self, pos: np.ndarray, vel: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of pos and vel folded into the cell as `apply_box` folds the grains (for
+        output: the grains themselves fold only at list builds)."""
+        pos, vel = pos.copy(), vel.copy()
+        self._fold(pos, vel, t)
+        return pos, vel
+
+    def _fold(self, pos, vel, t):
+        """Fold in place; returns the masks of the rows moved down and up through the
+        Lees-Edwards seam and across the x seam."""
+        none = np.zeros(len(pos), bool)
+        up = down = none
+        if self.ring:
+            dx_le, u, ly = self.box.le_shift(t), self.box.le_velocity, self.box.length_y
+            up, down = pos[:, 1] >= ly, pos[:, 1] < 0.0
+            for sign, mask in ((-1.0, up), (1.0, down)):
+                if mask.any():
+                    pos[mask, 0] += sign * dx_le
+                    pos[mask, 1] += sign * ly
+                    vel[mask, 0] += sign * u
+        wrapped = none
+        if self.box.periodic_x:
+            old = pos[:, 0].copy()
+            pos[:, 0] = wrap_x(pos[:, 0], self.box.length_x)
+            wrapped = pos[:, 0] != old
+        return up, down, wrapped
 
     # ---- load balance
     def balance(self, y: np.ndarray, work: np.ndarray) -> bool:
