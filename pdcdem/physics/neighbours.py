@@ -2,7 +2,9 @@
 
 Each owned grain gets the full list of grains (owned or halo) within reach, sorted by global
 id: forces are then summed in an order that does not depend on how grains are spread over
-ranks, which makes 1-rank and 2-rank runs bit-identical.
+ranks, which makes 1-rank and 2-rank runs bit-identical. The lists are Verlet lists: built
+with the reach widened by a skin and kept while no grain has moved half the skin, since a
+listed pair that does not touch adds nothing to the force sums.
 """
 import math
 
@@ -48,10 +50,17 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
         order[fill[cell[a]]] = a
         fill[cell[a]] += 1
 
-    # one sweep, appending to `index` (doubled when full): a count-then-fill pair of sweeps
-    # scanned every cell twice and was ~2x slower at 57k grains
+    # one sweep, appending to `index`, sized for every grain of each owned grain's 3x3 cells
+    # (counted from the cell starts alone): a count-then-fill pair of sweeps scanned every cell
+    # twice and was ~2x slower at 57k grains, and growing `index` inside the sweep ~1.4x
+    bound = 0
+    for a in range(n_own):
+        cx = cell[a] % nx
+        cy = cell[a] // nx
+        for jy in range(max(0, cy - 1), min(ny, cy + 2)):
+            bound += cell_start[min(nx, cx + 2) + nx * jy] - cell_start[max(0, cx - 1) + nx * jy]
     start = np.zeros(n_own + 1, np.int64)
-    index = np.empty(max(64, 4 * n_own), np.int64)
+    index = np.empty(bound, np.int64)
     k = 0
     for a in range(n_own):
         start[a] = k
@@ -69,10 +78,6 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
                     dy = pos[b, 1] - ya
                     reach = ra + radius[b] + margin  # the same sum as the kernels'
                     if dx * dx + dy * dy < reach * reach:
-                        if k == len(index):
-                            grown = np.empty(2 * len(index), np.int64)
-                            grown[:k] = index[:k]
-                            index = grown
                         # insertion sort by global id keeps the list ordered
                         j = k
                         while j > start[a] and gid[index[j - 1]] > gid[b]:
@@ -83,3 +88,15 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
     start[n_own] = k
     index = index[:k]
     return start, index
+
+
+@njit(cache=True)
+def max_displacement(pos, pos_ref, n):
+    """Largest |pos[a] - pos_ref[a]| over a < n (0 for none): how far a grain has moved
+    since the lists were built."""
+    m = 0.0
+    for a in range(n):
+        dx = pos[a, 0] - pos_ref[a, 0]
+        dy = pos[a, 1] - pos_ref[a, 1]
+        m = max(m, dx * dx + dy * dy)
+    return math.sqrt(m)
