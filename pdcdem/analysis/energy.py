@@ -14,7 +14,7 @@
   negative term and is reported on its own (`friction_gain`), not hidden.
   D_friction also holds the energy of the tangential springs that a contact still held when
   it ended (DEM; `springs_dropped`): with e_n < 1 the cap mu|F_n| is not zero at separation.
-  (physics/law.py: normal_dashpot_power, tangential_loss; the kernels fill the stats slots.)
+  (physics/law.py: normal_dashpot_power, tangential_loss; the kernels fill physics/ledger.py's rows.)
 
 For DEM the contact force is a spring-dashpot, so the balance error is the time-integration
 error alone (O(dt^2) for velocity Verlet): it goes to zero with dt. For DCDEM the pair force
@@ -31,8 +31,8 @@ import math
 
 import numpy as np
 
-from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WORK, EN_KINETIC, EN_POWER,
-                              EN_SPRING, EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_POWER)
+from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WORK, EN_KINETIC, EN_SPRING,
+                              EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_POWER)
 
 COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "friction_gain",
            "balance_error", "relative_error")
@@ -71,10 +71,10 @@ class EnergyLedger:
     # ---- bookkeeping
     def _now(self, sim):
         e = sim.energy  # this step's terms, summed over all ranks (exactly: physics/ledger.py)
-        return (e[EN_KINETIC], e[EN_SPRING], e[EN_POWER], e[EN_WALL_POWER], e[EN_DASHPOT_POWER])
+        return (e[EN_KINETIC], e[EN_SPRING], e[EN_WALL_POWER], e[EN_DASHPOT_POWER])
 
     def _base(self, sim):
-        ke, spring, power, p_wall, p_dash = self._now(sim)
+        ke, spring, p_wall, p_dash = self._now(sim)
         self.t0 = sim.t
         self.kinetic0, self.energy0 = ke, ke + spring
         self.wall_work = self.wall_in = self.dashpot = self.friction = self.friction_gain = self.dropped = 0.0
@@ -83,7 +83,7 @@ class EnergyLedger:
         self.last_step = sim.step_count
 
     def _advance(self, sim):
-        ke, spring, power, p_wall, p_dash = self._now(sim)
+        ke, spring, p_wall, p_dash = self._now(sim)
         h = 0.5 * sim.dt
         p_wall0, p_dash0 = self.prev
         s = sim.energy

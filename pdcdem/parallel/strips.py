@@ -384,11 +384,10 @@ class Strips:
     def step_reduction(self, sums, maxes, exact):
         """The per-step guard's one collective: float sums, maxes, and the integer bins of the
         energy ledger's exact accumulator (summed as integers: the same bits on any number of
-        ranks). An Allgather of the three short buffers, reduced here in rank order."""
-        sums = np.ascontiguousarray(sums, np.float64)
-        maxes = np.ascontiguousarray(maxes, np.float64)
+        ranks). An Allgather of the three short buffers, reduced here in rank order. One rank:
+        the buffers themselves (the caller owns them)."""
         if self.size == 1:
-            return sums.copy(), maxes.copy(), exact.copy()
+            return sums, maxes, exact
         ns, nm = len(sums), len(maxes)
         mine = np.concatenate([sums, maxes, exact.ravel().view(np.float64)])  # int64 bits ride as doubles
         every = np.empty((self.size, len(mine)))

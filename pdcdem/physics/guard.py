@@ -10,7 +10,7 @@ torque is (inf * 0 = NaN catches an infinite force on a grain at rest).
 from numba import njit
 
 from .dem import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_POINTS, ST_OVERFLOW
-from .ledger import EN_KINETIC, EN_POWER, exact_add
+from .ledger import EN_KINETIC, exact_add
 
 # to_max: the flags
 GF_OVERLAP, GF_OVERFLOW, GF_NONFINITE, GF_MAX_POINTS, GF_LOST_CENTRE, GF_STOP = range(6)
@@ -20,7 +20,8 @@ GUARD_FLAGS = 6
 @njit(cache=True)
 def guard_buffers(stats, n, pos, vel, spin, force, torque, mass, inertia, stop, energy, to_sum, to_max):
     """to_sum = stats; to_max = the GF_* flags (stop: this rank's request); the kinetic
-    energy and the power of all forces (sum F.v + T w) into the ledger accumulator."""
+    energy into the ledger accumulator. The power of the forces (sum F.v + T w) only feeds
+    the non-finite check."""
     m = stats.shape[0]
     for k in range(m):
         to_sum[k] = stats[k]
@@ -29,7 +30,6 @@ def guard_buffers(stats, n, pos, vel, spin, force, torque, mass, inertia, stop, 
         ke = 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1]) + inertia[a] * spin[a] * spin[a])
         power = force[a, 0] * vel[a, 0] + force[a, 1] * vel[a, 1] + torque[a] * spin[a]
         exact_add(energy, EN_KINETIC, ke)
-        exact_add(energy, EN_POWER, power)
         total += ke + power + pos[a, 0] + pos[a, 1]
     to_max[GF_OVERLAP] = stats[ST_MAX_OVERLAP]
     to_max[GF_OVERFLOW] = stats[ST_OVERFLOW]

@@ -16,11 +16,11 @@ from numba import njit
 # rows of the accumulator: the contact kernels' terms (spring energy [J] and normal dashpot
 # power [W] now; energy the tangential forces took this step [J] in sticking contacts and in
 # sliding ones, and minus the negative part of the latter; tangential spring energy lost with
-# contacts that ended [J]), then the guard's grain sums (kinetic energy [J], power of all
-# forces [W]) and the power of the walls on the grains [W] (analysis/energy.py uses them)
+# contacts that ended [J]), then the guard's grain sum (kinetic energy [J]) and the power of
+# the walls on the grains [W] (analysis/energy.py uses them)
 EN_SPRING, EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, \
-    EN_KINETIC, EN_POWER, EN_WALL_POWER = range(9)
-ENERGY_TERMS = 9
+    EN_KINETIC, EN_WALL_POWER = range(8)
+ENERGY_TERMS = 8
 
 E_LOW = -1152            # weight of bin 0: below the smallest subnormal, 2^-1074 = 2^(-1127 + 53)
 BINS = 70                # up to 2^(32 * 70 - 1152) = 2^1088, above the largest double
@@ -39,14 +39,20 @@ def _add_piece(acc, row, b, piece, sign):
 
 @njit(inline="always")
 def exact_add(acc, row, x):
-    """acc[row] += x, exactly. Non-finite x is left out (the guard stops on it anyway)."""
-    if x == 0.0 or not math.isfinite(x):
+    """acc[row] += x, exactly. Non-finite x is left out (the guard stops on it anyway). The
+    double's bits give m and e directly (frexp and ldexp are library calls, 3x slower)."""
+    bits = np.float64(x).view(np.int64)
+    e_raw = (bits >> 52) & 0x7FF
+    if e_raw == 0x7FF:
         return
-    f, e = math.frexp(abs(x))  # abs(x) = f 2^e, 0.5 <= f < 1
-    m = np.int64(math.ldexp(f, 53))  # exact: 53-bit integer
-    k = e - 53 - E_LOW  # abs(x) = m 2^(k + E_LOW)
+    m = bits & ((1 << 52) - 1)
+    if e_raw != 0:
+        m |= 1 << 52  # the implicit leading bit (subnormals: e_raw = 0, weight as e_raw = 1)
+    elif m == 0:
+        return
+    k = max(e_raw, 1) - 1075 - E_LOW  # |x| = m 2^(k + E_LOW)
     b, r = k >> 5, k & 31
-    sign = np.int64(1) if x > 0.0 else np.int64(-1)
+    sign = np.int64(-1) if bits < 0 else np.int64(1)
     _add_piece(acc, row, b, (m & _MASK) << r, sign)       # < 2^63
     _add_piece(acc, row, b + 1, (m >> 32) << r, sign)     # < 2^52
 
