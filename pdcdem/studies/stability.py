@@ -630,6 +630,13 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
              ("Every measured blow-up lies above the threshold the code refuses or warns at. " if min(guarded) > 1 else
               "**A measured blow-up lies below the threshold the code refuses or warns at** (rows with a margin "
               "below 1). ") +
+             "".join(f"DCDEM's blow-up in '{c['case']}' (e_n = {c['e_n']:g}, {c['integrator']}) at "
+                     f"{c['measured']['dcdem']:.4g} s lies far below DEM's {c['measured']['dem']:.4g} s and the linear "
+                     "limit of the scheme: it is not a time-step limit of the integrator but the DCDEM force's own "
+                     "response (its pair force is not conservative, docs/accuracy), which the bisection takes for "
+                     "the lower edge; the code neither refuses nor warns it. "
+                     for c in res["critical"] if "dcdem" in c["measured"]
+                     and c["measured"]["dcdem"] < 0.5 * c["measured"]["dem"]) +
              "SPEC 4's pair limit counts one normal spring; a grain with several contacts, and above all the "
              "tangential springs acting on the spin (J = m R^2/2, lever R: the rotational mode of a sticking contact "
              "is faster than its normal mode), have higher frequencies, and velocity Verlet integrates the tangential "
