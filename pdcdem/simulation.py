@@ -69,6 +69,9 @@ class Simulation:
                              f"not resolved and the pair forces are meaningless; use dcdem.points >= {MIN_POINTS} "
                              "(the paper uses 30 to 900)")
         self.slots = scene["dcdem.history_slots"] if self.dcdem else 16
+        if self.dcdem:
+            from .physics.surface import point_table
+            self._point_table = point_table(self.n_points)  # the kernels place the points from it
         c = scene.contact
         k_t = c.k_t if c.k_t is not None else c.k_n * 2 * (1 - c.poisson) / (2 - c.poisson)
         ct_ratio = c.damping_t_ratio if c.damping_t_ratio is not None else math.sqrt(k_t / c.k_n)
@@ -264,12 +267,10 @@ class Simulation:
         self.timers["neighbours"] += time.perf_counter() - t0
 
     def _refresh(self):
-        """Halo copies from their owners' current state; rigid surface points follow their grain."""
+        """Halo copies from their owners' current state (the force kernels then place the rigid
+        surface points of the grains they need from position and angle)."""
         asm = self.asm
         self.strips.refresh_halo(self.plan, asm, self.t)
-        if self.dcdem:
-            from .physics.surface import place_surface_points
-            place_surface_points(asm.pos, asm.angle, asm.radius, len(asm), asm.points)
 
     def step(self):
         t0 = time.perf_counter()
@@ -326,14 +327,16 @@ class Simulation:
         if n_own and self.dcdem:
             from .physics.dcdem import dcdem_pair_forces
             self.point_force, self.point_alpha = self._point_buffers(n_own)
+            # surface points are placed by the kernels, for the grains that need them this step
+            placed = np.zeros(len(asm), np.uint8)
             dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
-                              asm.points, start, index, self.law, self.q, self.measure, self.candidate, dt_hist,
+                              asm.points, *self._point_table, placed, start, index, self.law, self.q, self.measure, self.candidate, dt_hist,
                               g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                               g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats, energy)
             if len(self.walls):
                 from .physics.walls import dcdem_wall_forces
                 dcdem_wall_forces(n_own, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
-                                  self.walls, self.law, self.q, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi,
+                                  *self._point_table, placed, self.walls, self.law, self.q, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi,
                                   *new, g.force, g.torque, self.contact_points, self.wall_force, stats, energy)
         elif n_own:
             from .physics.dem import dem_pair_forces

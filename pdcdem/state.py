@@ -2,7 +2,8 @@
 
 `Grains` holds the grains a rank owns, with everything that must travel when a grain
 migrates (state, surface points, tangential-spring history, the position at the last
-neighbour-list build). `Halo` holds read-only copies of other grains (from neighbour strips
+neighbour-list build). Surface points are valid for the grains the force kernels placed
+this step (from position and angle, physics/surface.py); the others hold an older step's. `Halo` holds read-only copies of other grains (from neighbour strips
 or periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
 the force kernels read, allocated at each list build and updated in place between builds.
 Rows can be packed into one float64 matrix per message (ids are exact below 2**53).

@@ -55,7 +55,9 @@ def crossings(sim):
     ("lees_edwards_shear", "dem", 25), ("lees_edwards_shear", "dcdem", 0)])
 def test_one_and_two_ranks_give_the_same_bits(name, method, balance):
     s = scene(name, method, parallel__balance_every=balance)
-    fields = STATE + (("points",) if method == "dcdem" else ())
+    # surface points are not compared: the force kernels place them from position and angle
+    # for the grains a step needs, so the rest hold an older step's (physics/surface.py)
+    fields = STATE
     sim = Simulation(s, WORLD)
     check = GidCheck()
     sim.add_recorder(check)

@@ -25,7 +25,7 @@ from .ledger import note_energy
 from .history import recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
                   tangential_force)
-from .surface import arc_range, chord_normal, half_arc
+from .surface import arc_range, chord_normal, ensure_placed, half_arc
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
 CANDIDATE_DS, CANDIDATE_DS_PLUS_OVERLAP = 0, 1
@@ -43,7 +43,7 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
 
 
 @njit(cache=True)
-def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
+def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed,
                       nbr_start, nbr_index, law, q, measure, candidate, dt_hist,
                       h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                       force, torque, contact_points, point_force, point_alpha, stats, energy):
@@ -76,6 +76,8 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points,
             psi = half_arc(radius[a], d, radius[b] + reach)
             if psi < 0.0:
                 continue
+            ensure_placed(pos, angle, radius, a, table_c, table_s, points, placed)
+            ensure_placed(pos, angle, radius, b, table_c, table_s, points, placed)
             k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
             c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
             sum_al = 0.0

@@ -2,7 +2,8 @@
 
 Points are equi-spaced, counter-clockwise, at angle + 2 pi k / Np, and move rigidly with
 their grain in this version; they are still real per-point data (the paper's next step is
-deformable grains), so halos carry points and the force kernel reads them, not the angle.
+deformable grains): the force kernels read them, not the angle, placing a grain's points
+from its position and angle when a step first needs them.
 """
 import math
 
@@ -11,26 +12,45 @@ from numba import njit
 
 
 @njit(cache=True)
-def place_surface_points(pos, angle, radius, n, points):
-    """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np) for a < n.
-
-    The grain's rotation is applied to a table of the points' directions (angle addition):
-    one cos/sin pair per grain instead of one per point, which made this ~2/3 of a DCDEM step
-    at Np = 90 (it runs over every grain, every step).
-    """
-    n_p = points.shape[1]
+def point_table(n_p):
+    """cos and sin of the points' directions 2 pi k / Np on an unrotated grain."""
     ck = np.empty(n_p)
     sk = np.empty(n_p)
     for k in range(n_p):
         ck[k] = math.cos(2.0 * math.pi * k / n_p)
         sk[k] = math.sin(2.0 * math.pi * k / n_p)
+    return ck, sk
+
+
+@njit(inline="always")
+def place_grain(pos, angle, radius, a, ck, sk, points):
+    """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np): the grain's rotation
+    applied to the table (angle addition), one cos/sin pair per grain instead of one per point."""
+    c = radius[a] * math.cos(angle[a])
+    s = radius[a] * math.sin(angle[a])
+    x, y = pos[a, 0], pos[a, 1]
+    for k in range(points.shape[1]):
+        points[a, k, 0] = x + (c * ck[k] - s * sk[k])
+        points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+
+
+@njit(inline="always")
+def ensure_placed(pos, angle, radius, a, ck, sk, points, placed):
+    """Place grain a's points if this step has not yet (the force kernels place only the
+    grains that meet a partner or a wall: a separate pass over every grain's points, owned
+    and halo, was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which
+    share the memory bus)."""
+    if not placed[a]:
+        place_grain(pos, angle, radius, a, ck, sk, points)
+        placed[a] = 1
+
+
+@njit(cache=True)
+def place_surface_points(pos, angle, radius, n, points):
+    """Every point of grains a < n (what the kernels do per grain on demand)."""
+    ck, sk = point_table(points.shape[1])
     for a in range(n):
-        c = radius[a] * math.cos(angle[a])
-        s = radius[a] * math.sin(angle[a])
-        x, y = pos[a, 0], pos[a, 1]
-        for k in range(n_p):
-            points[a, k, 0] = x + (c * ck[k] - s * sk[k])
-            points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+        place_grain(pos, angle, radius, a, ck, sk, points)
 
 
 @njit(inline="always")

@@ -12,7 +12,7 @@ from .ledger import EN_WALL_POWER, exact_add, note_energy
 from .history import recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, sliding, tangential_force,
                   tangential_loss)
-from .surface import arc_range, chord_normal
+from .surface import arc_range, chord_normal, ensure_placed
 
 
 @njit(cache=True)
@@ -58,7 +58,8 @@ def dem_wall_forces(n_own, pos, vel, spin, radius, mass, gid, walls, law, dt_his
 
 
 @njit(cache=True)
-def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, walls, law, q, dt_hist,
+def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed, walls,
+                      law, q, dt_hist,
                       h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                       force, torque, contact_points, wall_force, stats, energy):
     """Each surface point beyond a wall line is a contacting point with dx = its penetration,
@@ -73,6 +74,7 @@ def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, w
             if lever >= radius[a]:
                 continue
             psi = math.acos(max(-1.0, lever / radius[a])) if lever > -radius[a] else math.pi
+            ensure_placed(pos, angle, radius, a, table_c, table_s, points, placed)
             k_lo, k_hi = arc_range(-0.5 * math.pi * side, psi, angle[a], n_p)
             ny = -side
             tx = -ny
