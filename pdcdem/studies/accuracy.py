@@ -415,6 +415,15 @@ def header(title: str, command: str, load: tuple[float, float] | None = None) ->
             + ". Timings are medians of interleaved repeats, comparable within this report.\n\n")
 
 
+def _save(fig, path: Path) -> str:
+    """Lay out, write and close a figure; its file name, for the report."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path.name
+
+
 QUANTITY_TEXT = {"restitution": "restitution e", "contact_time": "contact time t_c", "peak_force": "peak normal force",
                  "spin": "spin omega R (rigid limit)", "tangential_change": "tangential velocity change",
                  "velocity_x": "velocity profile", "temperature": "temperature profile",
@@ -528,10 +537,7 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
         ax.set_ylabel(f"relative error: {QUANTITY_TEXT[qty]}")
         ax.set_title(f"{case}: {QUANTITY_TEXT[qty]} (colour: DCDEM Np, DEM dark)", fontsize=9)
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        name = f"wp_{case}_{qty}.png"
-        fig.savefig(out / name, dpi=110)
-        plt.close(fig)
+        name = _save(fig, out / f"wp_{case}_{qty}.png")
         text.append(f"![{case} {qty}]({name})\n\n")
 
     text.append("### Pareto fronts\n\n")
@@ -657,9 +663,7 @@ def _ledger_section(res: dict, plan: Plan, out: Path, plt) -> str:
     ax.set_ylabel("max |energy balance error| / E scale")
     ax.set_title("Energy ledger balance during impacts (VV)", fontsize=9)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "ledger_vs_dt.png", dpi=110)
-    plt.close(fig)
+    _save(fig, out / "ledger_vs_dt.png")
     text.append("![ledger vs dt](ledger_vs_dt.png)\n\n| case | method | spc | max balance error | final |\n"
                 "| --- | --- | --- | --- | --- |\n")
     for case, pts in res["impacts"].items():
@@ -692,9 +696,7 @@ def _ledger_section(res: dict, plan: Plan, out: Path, plt) -> str:
     axes[1].set_xlabel("simulated time [s]")
     axes[1].legend(fontsize=7)
     axes[0].set_title(f"Shear cell, {plan.long_t:g} s, 15 steps per collision, VV", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(out / "ledger_shear_long.png", dpi=110)
-    plt.close(fig)
+    _save(fig, out / "ledger_shear_long.png")
     text.append("![ledger long](ledger_shear_long.png)\n\n| method | simulated | wall [s] | wall work [J] | dashpot [J] | "
                 "friction [J] | friction gain [J] | final balance error | max |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- |\n")
     for method, lg in res["long"].items():
