@@ -26,8 +26,9 @@ from .parallel.strips import Box, Strips
 from .physics import history
 from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
-from .physics.guard import GUARD_FLAGS, guard_buffers
-from .physics.ledger import ENERGY_TERMS, accumulator, read_back
+from .physics.guard import GUARD_FLAGS, grain_sums, guard_buffers
+from .physics.guard import kinetic_energy as add_kinetic
+from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
 from .scene import Scene, SceneError
 from .state import Assembled, Grains
@@ -293,7 +294,8 @@ class Simulation:
             t1 = time.perf_counter()
             from .physics.integrate import kick_correct
             g = self.grains
-            kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass, g.inertia, 0.5 * dt)
+            self._state_sum = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass,
+                                           g.inertia, 0.5 * dt, g.pos)
         else:  # semi-implicit Euler: forces at the current state were computed last step
             self._kick(dt)
             self._move(dt)
@@ -358,6 +360,7 @@ class Simulation:
         self.timers["neighbours"] += t1 - t0
         self.timers["contacts"] += t2 - t1
         self._stats_local, self._energy_local = stats, energy  # reduced by the guard at the end of the step
+        self._state_sum = None  # the guard's non-finite check sum, if the step's last pass takes it
 
     def _fresh_history(self, n_own):
         """Empty spring lists for this step: last step's old lists, cleared, when their shape
@@ -379,10 +382,16 @@ class Simulation:
         One kernel fills the reduction buffers (physics/guard.py), one collective reduces them
         with the energy ledger's terms; the message is only formatted when there is something
         to say."""
-        g, stats, energy = self.grains, self._stats_local, self._energy_local
+        g, stats, energy, total = self.grains, self._stats_local, self._energy_local, self._state_sum
+        if total is None:  # not taken by the velocity Verlet correction (semi-implicit Euler, a start)
+            total = grain_sums(len(g), g.pos, g.vel, g.spin, g.force, g.torque)
+        self._state_sum = None
+        # the exact kinetic energy only when a recorder reads it this step (the same on every rank)
+        self.kinetic_known = self._want_kinetic()
+        if self.kinetic_known:
+            add_kinetic(len(g), g.vel, g.spin, g.mass, g.inertia, energy)
         to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
-        guard_buffers(stats, len(g), g.pos, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia,
-                      float(self.stop_signal), energy, to_sum, to_max)
+        guard_buffers(stats, total, float(self.stop_signal), to_sum, to_max)
         self.stats, flags, energy = self.strips.step_reduction(to_sum, to_max, energy)
         read_back(energy, self.energy)
         self.stop_requested = bool(flags[5])
@@ -410,6 +419,23 @@ class Simulation:
             self.log(f"warning: {where}: {int(self.stats[ST_LOST_CENTRE])} grain pairs overlap by more than "
                      "the candidate radius ds, so their contact centre has no partner points and the pair "
                      "force drops (SPEC 3.9); consider dcdem.candidate_radius = 'ds_plus_overlap'")
+
+    def _want_kinetic(self) -> bool:
+        """Whether a recorder reads this step's kinetic energy (the ledger: at its rows)."""
+        ledger = getattr(self, "ledger", None)
+        if ledger is None:  # the first guard, before the recorders exist
+            return True
+        return any(r.wants_kinetic(self.step_count) for r in self.recorders if hasattr(r, "wants_kinetic"))
+
+    def kinetic_energy(self) -> float:
+        """Collective: the kinetic energy of all grains now, summed exactly as the guard does
+        (the same bits on any number of ranks)."""
+        g, energy = self.grains, accumulator()
+        add_kinetic(len(g), g.vel, g.spin, g.mass, g.inertia, energy)
+        _, _, energy = self.strips.step_reduction(np.zeros(0), np.zeros(0), energy)
+        out = np.zeros(ENERGY_TERMS)
+        read_back(energy, out)
+        return float(out[EN_KINETIC])
 
     def _first_bad_gid(self):
         g = self.grains
@@ -465,7 +491,7 @@ class Simulation:
                 if bar is not None and (k % 50 == 49 or k == n_steps - 1):
                     bar.update(k + 1 - bar.n)
                     bar.set_postfix_str(f"t={self.t:.4g}s contacts={int(self.stats[ST_CONTACTS])} "
-                                        f"energy balance {self.ledger.relative_error:+.1e}", refresh=False)
+                                        f"energy balance {self.ledger.rows[-1][-1]:+.1e}", refresh=False)
         finally:
             if bar is not None:
                 bar.close()
@@ -498,7 +524,3 @@ class Simulation:
         lz = np.sum(g.pos[:, 0] * p[:, 1] - g.pos[:, 1] * p[:, 0] + g.inertia * g.spin)
         return self.strips.sum([p[:, 0].sum(), p[:, 1].sum(), lz])
 
-    def kinetic_energy(self) -> float:
-        g = self.grains
-        return float(self.strips.sum([0.5 * np.sum(g.mass * np.sum(g.vel**2, axis=1)) +
-                                      0.5 * np.sum(g.inertia * g.spin**2)])[0])

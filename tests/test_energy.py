@@ -14,7 +14,7 @@ from mpi4py import MPI
 from numba import njit
 
 from pdcdem.physics.dem import STATS_SIZE
-from pdcdem.physics.guard import GF_NONFINITE, GUARD_FLAGS, guard_buffers
+from pdcdem.physics.guard import GF_NONFINITE, GUARD_FLAGS, grain_sums, guard_buffers
 from pdcdem.physics.ledger import accumulator, exact_add, read_back
 from pdcdem.simulation import Simulation
 
@@ -82,16 +82,20 @@ def test_shear_cell_ledger_with_walls():
 
 
 def test_guard_probe_catches_an_infinite_force_on_a_grain_at_rest():
-    """The non-finite guard rides on the ledger's sums: inf * 0 = NaN still flags it."""
+    """The non-finite check is one sum of the grains' state and forces: an infinite force on a
+    grain at rest flags it."""
     n = 3
     pos, vel, force = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
     spin, torque, mass = np.zeros(n), np.zeros(n), np.ones(n)
     stats = np.zeros(STATS_SIZE)
     to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
-    guard_buffers(stats, n, pos, vel, spin, force, torque, mass, mass, 0.0, accumulator(), to_sum, to_max)
+    guard_buffers(stats, grain_sums(n, pos, vel, spin, force, torque), 0.0, to_sum, to_max)
     assert to_max[GF_NONFINITE] == 0.0
     force[1, 0] = np.inf
-    guard_buffers(stats, n, pos, vel, spin, force, torque, mass, mass, 0.0, accumulator(), to_sum, to_max)
+    guard_buffers(stats, grain_sums(n, pos, vel, spin, force, torque), 0.0, to_sum, to_max)
+    assert to_max[GF_NONFINITE] == 1.0
+    force[1, 0], vel[2, 1] = 0.0, np.nan  # and a NaN velocity, however it ended there
+    guard_buffers(stats, grain_sums(n, pos, vel, spin, force, torque), 0.0, to_sum, to_max)
     assert to_max[GF_NONFINITE] == 1.0
 
 

@@ -40,8 +40,9 @@ COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "fri
 
 class EnergyLedger:
     """Recorder kept by every Simulation. Integrates the ledger each step from the terms
-    the step's guard reduced (no extra communication), the same bits on any number of ranks and keeps a row every `stride` steps,
-    at most about `max_rows` rows over the planned run, plus the first and last."""
+    the step's guard reduced (no extra communication; the same bits on any number of ranks)
+    and keeps a row every `stride` steps, at most about `max_rows` rows over the planned run,
+    plus the first and last; the balance error is taken at the rows."""
 
     def __init__(self, max_rows: int = 10000):
         self.max_rows = max_rows
@@ -54,7 +55,14 @@ class EnergyLedger:
         self._base(sim)
         remaining = max(1, sim.n_steps - sim.step_count)
         self.stride = max(1, math.ceil(remaining / self.max_rows))
+        self.last_planned = sim.n_steps
         self._keep(sim)
+
+    def wants_kinetic(self, step: int) -> bool:
+        """The guard sums the kinetic energy (exactly, ~3 ns a grain) only on the steps the
+        books read it: their rows, the planned last step, and a restart of the books."""
+        return (self.last_step is None or step != self.last_step + 1 or step % self.stride == 0
+                or step >= self.last_planned)
 
     def after_step(self, sim):
         if self.last_step is None or sim.step_count != self.last_step + 1:
@@ -65,7 +73,11 @@ class EnergyLedger:
             self._keep(sim)
 
     def finish(self, sim):
+        """Collective (every rank finishes at the same step): a last row, with the kinetic
+        energy taken now if this step's guard did not (a run stopped early)."""
         if self.rows and self.rows[-1][0] != sim.t:
+            if not sim.kinetic_known:
+                self.current = (sim.kinetic_energy(), self.current[1])
             self._keep(sim)
 
     # ---- bookkeeping
@@ -94,9 +106,12 @@ class EnergyLedger:
         self.dropped += s[EN_SPRINGS_DROPPED]
         self.friction_gain += s[EN_FRICTION_GAIN]
         self.prev = (p_wall, p_dash)
-        self.current = (ke, spring)
+        # between rows the guard does not sum the kinetic energy: the balance (and its largest
+        # value) is taken at the rows, every `stride` steps
+        self.current = (ke if sim.kinetic_known else self.current[0], spring)
         self.last_step = sim.step_count
-        self.max_relative_error = max(self.max_relative_error, abs(self.relative_error))
+        if sim.kinetic_known:
+            self.max_relative_error = max(self.max_relative_error, abs(self.relative_error))
 
     @property
     def balance_error(self) -> float:

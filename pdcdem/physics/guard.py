@@ -1,11 +1,11 @@
-"""The per-step guard's reduction buffers, filled in one pass over the owned grains.
+"""The per-step guard's reduction buffers, its non-finite check and the kinetic energy.
 
 The guard (Simulation._guard) reduces, in one collective each step, a sum (the contact
 kernels' stats slots), a max (the flags it stops on) and the energy ledger's exact
-accumulator (physics/ledger.py). Filling them here, in compiled code, keeps the guard to a
-kernel call and that collective: the non-finite check is free, since the sum of the kinetic
-energies, powers and positions is finite only if every position, velocity, spin, force and
-torque is (inf * 0 = NaN catches an infinite force on a grain at rest).
+accumulator (physics/ledger.py). The non-finite check is one sum of the grains' state and
+forces, finite only if every component is, taken inside the velocity Verlet correction's
+pass; the exact kinetic energy (~3 ns a grain) only on the steps the ledger reads it. A
+separate pass over the grains for either cost 7% of a 57k-grain DEM step.
 """
 from numba import njit
 
@@ -18,19 +18,35 @@ GUARD_FLAGS = 6
 
 
 @njit(cache=True)
-def guard_buffers(stats, n, pos, vel, spin, force, torque, mass, inertia, stop, energy, to_sum, to_max):
-    """to_sum = stats; to_max = the GF_* flags (stop: this rank's request); the kinetic
-    energy into the ledger accumulator. The power of the forces (sum F.v + T w) only feeds
-    the non-finite check."""
-    m = stats.shape[0]
-    for k in range(m):
-        to_sum[k] = stats[k]
+def grain_sums(n, pos, vel, spin, force, torque):
+    """The sum of every position, velocity, spin, force and torque component of the owned
+    grains: finite only if all are (the non-finite check; integrate.kick_correct takes the
+    same sum in its pass, so a velocity Verlet step needs no pass of its own)."""
     total = 0.0
     for a in range(n):
-        ke = 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1]) + inertia[a] * spin[a] * spin[a])
-        power = force[a, 0] * vel[a, 0] + force[a, 1] * vel[a, 1] + torque[a] * spin[a]
-        exact_add(energy, EN_KINETIC, ke)
-        total += ke + power + pos[a, 0] + pos[a, 1]
+        total += state_sum(a, pos, vel, spin, force, torque)
+    return total
+
+
+@njit(inline="always")
+def state_sum(a, pos, vel, spin, force, torque):
+    return pos[a, 0] + pos[a, 1] + vel[a, 0] + vel[a, 1] + spin[a] + force[a, 0] + force[a, 1] + torque[a]
+
+
+@njit(cache=True)
+def kinetic_energy(n, vel, spin, mass, inertia, energy):
+    """The owned grains' kinetic energy into the ledger accumulator (exact: physics/ledger.py),
+    on the steps the ledger reads it."""
+    for a in range(n):
+        exact_add(energy, EN_KINETIC, 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1])
+                                            + inertia[a] * spin[a] * spin[a]))
+
+
+@njit(cache=True)
+def guard_buffers(stats, total, stop, to_sum, to_max):
+    """to_sum = stats; to_max = the GF_* flags (total: grain_sums; stop: this rank's request)."""
+    for k in range(stats.shape[0]):
+        to_sum[k] = stats[k]
     to_max[GF_OVERLAP] = stats[ST_MAX_OVERLAP]
     to_max[GF_OVERFLOW] = stats[ST_OVERFLOW]
     to_max[GF_NONFINITE] = 0.0 if (total - total) == 0.0 else 1.0  # NaN or inf

@@ -6,6 +6,8 @@ Semi-implicit Euler (the paper's update) = forces, kick(dt), drift(dt).
 """
 from numba import njit
 
+from .guard import state_sum
+
 
 @njit(cache=True)
 def kick(n, vel, spin, force, torque, mass, inertia, h):
@@ -24,9 +26,13 @@ def drift(n, pos, angle, vel, spin, h):
 
 
 @njit(cache=True)
-def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inertia, h):
-    """Replace a predicted kick made with the old forces by one with the new forces."""
+def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inertia, h, pos):
+    """Replace a predicted kick made with the old forces by one with the new forces; returns
+    the guard's non-finite check sum of the final state (physics/guard.py: grain_sums)."""
+    total = 0.0
     for a in range(n):
         vel[a, 0] += h * (force[a, 0] - force_old[a, 0]) / mass[a]
         vel[a, 1] += h * (force[a, 1] - force_old[a, 1]) / mass[a]
         spin[a] += h * (torque[a] - torque_old[a]) / inertia[a]
+        total += state_sum(a, pos, vel, spin, force, torque)
+    return total

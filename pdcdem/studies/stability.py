@@ -170,6 +170,9 @@ class PeakKinetic:
     def __init__(self):
         self.peak = 0.0
 
+    def wants_kinetic(self, step):  # every step: the guard then sums it for this recorder too
+        return True
+
     def start(self, sim):
         self.peak = float(sim.energy[EN_KINETIC])
 
