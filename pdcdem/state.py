@@ -52,14 +52,32 @@ class _Rows:
     def _like(self, **arrays):
         return type(self)(self.n_points, self.slots, **arrays)
 
-    def take(self, index) -> "_Rows":
-        return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS})
+    def take(self, index, skip=()) -> "_Rows":
+        """The rows at index; fields in `skip` are not copied (left zero, unread pages)."""
+        return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS if f not in skip})
+
+    def kept_with(self, index, arrivals: "_Rows", skip=()) -> "_Rows":
+        """The rows at index followed by `arrivals`, each field gathered straight into its new
+        array (one pass: take-then-concatenate copied every history slot twice); fields in
+        `skip` are left zero (unread pages)."""
+        n_keep = len(index)
+        arrays = {}
+        for f in self.FIELDS:
+            if f in skip:
+                continue
+            a = getattr(self, f)
+            out = np.empty((n_keep + len(arrivals),) + a.shape[1:], a.dtype)
+            np.take(a, index, axis=0, out=out[:n_keep])
+            out[n_keep:] = getattr(arrivals, f)
+            arrays[f] = out
+        return self._like(**arrays)
 
     @classmethod
-    def concat(cls, parts: list["_Rows"], n_points: int, slots: int) -> "_Rows":
+    def concat(cls, parts: list["_Rows"], n_points: int, slots: int, skip=()) -> "_Rows":
         if not parts:
             return cls(n_points, slots)
-        return cls(n_points, slots, **{f: np.concatenate([getattr(p, f) for p in parts]) for f in cls.FIELDS})
+        return cls(n_points, slots,
+                   **{f: np.concatenate([getattr(p, f) for p in parts]) for f in cls.FIELDS if f not in skip})
 
     # one float64 row per grain, for buffer-based MPI messages
     def width(self) -> int:

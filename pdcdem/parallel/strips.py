@@ -59,6 +59,9 @@ def wrap_x(x, length):
     return np.where(x < 0.0, x + length, x)
 
 
+_PLACED = ("points",)  # per-grain fields the kernels recompute at every step, not migrated state
+
+
 class Strips:
     """The decomposition of one cell over the ranks of `comm` (the only owner of that comm).
 
@@ -201,8 +204,9 @@ class Strips:
             recv = self._migrate_to_neighbours(g, dest, leave)
         self.counters["migrated"] += len(leave)
         if len(leave) or len(recv):
-            stay = g.take(np.flatnonzero(dest == self.rank)) if len(leave) else g
-            g = Grains.concat([stay, g.unpack(recv)], g.n_points, g.slots)
+            # surface points are not copied: migration happens at a list build, after which the
+            # force kernels place them anew (copying them was ~140 MB a build at 57k, Np = 300)
+            g = g.kept_with(np.flatnonzero(dest == self.rank), g.unpack(recv), skip=_PLACED)
         self.migrate_seconds += MPI.Wtime() - t0
         return g
 
