@@ -26,7 +26,8 @@ from .parallel.strips import Box, Strips
 from .physics import history
 from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
-from .physics.guard import GUARD_FLAGS, grain_sums, guard_buffers
+from .physics.guard import (GF_LOST_CENTRE, GF_MAX_POINTS, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP, GF_STOP, GUARD_FLAGS,
+                           grain_sums, guard_buffers)
 from .physics.guard import kinetic_energy as add_kinetic
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
@@ -190,10 +191,11 @@ class Simulation:
         if len(mass) > 2:
             pack = timestep.pack_limit(law, grain, integrator, c.mu > 0, below=dt / timestep.DT_SAFETY)
             if pack is not None:
+                contacts = "sticking" if c.mu > 0 else "frictionless"
                 self.dt_warning = (
                     f"warning: dt = {dt:.4g} s is above {timestep.DT_SAFETY} of the linear stability limit "
-                    f"{pack:.4g} s of a dense hexagonal pack of these grains ({'sticking' if c.mu > 0 else 'frictionless'}"
-                    f" contacts, {integrator}): a crowded region may become unstable (the guards stop a blow-up); "
+                    f"{pack:.4g} s of a dense hexagonal pack of these grains ({contacts} contacts, {integrator}): "
+                    f"a crowded region may become unstable (the guards stop a blow-up); "
                     f"time.steps_per_collision >= {math.ceil(t_c / (timestep.DT_SAFETY * pack))} keeps below it "
                     "(docs/stability)")
         return dt
@@ -332,14 +334,16 @@ class Simulation:
             # surface points are placed by the kernels, for the grains that need them this step
             placed = np.zeros(len(asm), np.uint8)
             dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
-                              asm.points, *self._point_table, placed, start, index, self.law, self.q, self.measure, self.candidate, dt_hist,
-                              g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                              g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats, energy)
+                              asm.points, *self._point_table, placed, start, index, self.law, self.q, self.measure,
+                              self.candidate, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+                              g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats,
+                              energy)
             if len(self.walls):
                 from .physics.walls import dcdem_wall_forces
                 dcdem_wall_forces(n_own, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
-                                  *self._point_table, placed, self.walls, self.law, self.q, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi,
-                                  *new, g.force, g.torque, self.contact_points, self.wall_force, stats, energy)
+                                  *self._point_table, placed, self.walls, self.law, self.q, dt_hist,
+                                  g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+                                  g.force, g.torque, self.contact_points, self.wall_force, stats, energy)
         elif n_own:
             from .physics.dem import dem_pair_forces
             dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, start, index,
@@ -394,27 +398,28 @@ class Simulation:
         guard_buffers(stats, total, float(self.stop_signal), to_sum, to_max)
         self.stats, flags, energy = self.strips.step_reduction(to_sum, to_max, energy)
         read_back(energy, self.energy)
-        self.stop_requested = bool(flags[5])
-        self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[0], flags[3]
+        self.stop_requested = bool(flags[GF_STOP])
+        self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[GF_OVERLAP], flags[GF_MAX_POINTS]
         limit = self.scene["guards.max_overlap_fraction"]
-        if not (flags[2] or flags[1] or flags[0] > limit or (flags[4] and not self.warned_lost_centre)):
+        if not (flags[GF_NONFINITE] or flags[GF_OVERFLOW] or flags[GF_OVERLAP] > limit
+                or (flags[GF_LOST_CENTRE] and not self.warned_lost_centre)):
             return
         where = f"step {self.step_count} (t = {self.t:.6g} s)"
-        if flags[2]:
+        if flags[GF_NONFINITE]:
             bad = self._first_bad_gid()
             raise SimulationError(f"{where}: non-finite position, velocity or force on grain {bad}; "
                                   "lower dt (time.steps_per_collision) or check the contact parameters")
-        if flags[0] > limit:
-            mine = stats[ST_MAX_OVERLAP] == flags[0]
+        if flags[GF_OVERLAP] > limit:
+            mine = stats[ST_MAX_OVERLAP] == flags[GF_OVERLAP]
             gid, rank = self.strips.locate(stats[ST_MAX_OVERLAP_GID] if mine else math.inf)
-            raise SimulationError(f"{where}: grain {int(gid)} (rank {rank}) overlaps by {flags[0]:.3g} of its "
+            raise SimulationError(f"{where}: grain {int(gid)} (rank {rank}) overlaps by {flags[GF_OVERLAP]:.3g} of its "
                                   f"radius, beyond "
                                   f"guards.max_overlap_fraction = {limit} (small-deformation limit); "
                                   "stiffen contact.k_n or lower the impact speed")
-        if flags[1]:
+        if flags[GF_OVERFLOW]:
             raise SimulationError(f"{where}: a grain has more tangential springs than "
                                   f"dcdem.history_slots = {self.slots}; raise it")
-        if flags[4] and not self.warned_lost_centre:
+        if flags[GF_LOST_CENTRE] and not self.warned_lost_centre:
             self.warned_lost_centre = True
             self.log(f"warning: {where}: {int(self.stats[ST_LOST_CENTRE])} grain pairs overlap by more than "
                      "the candidate radius ds, so their contact centre has no partner points and the pair "

@@ -1,10 +1,11 @@
 """Structure-of-arrays storage of grains and their surface points, keyed by global id.
 
 `Grains` holds the grains a rank owns, with everything that must travel when a grain
-migrates (state, surface points, tangential-spring history, the position at the last
-neighbour-list build). Surface points are valid for the grains the force kernels placed
-this step (from position and angle, physics/surface.py); the others hold an older step's. `Halo` holds read-only copies of other grains (from neighbour strips
-or periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
+migrates (state, tangential-spring history, the position at the last neighbour-list build)
+and their surface points, which do not travel: they are valid for the grains the force
+kernels placed this step (from position and angle, physics/surface.py), the others hold an
+older step's. `Halo` holds read-only copies of other grains (from neighbour strips or
+periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
 the force kernels read, allocated at each list build and updated in place between builds.
 Rows can be packed into one float64 matrix per message (ids are exact below 2**53).
 """
@@ -52,13 +53,12 @@ class _Rows:
     def _like(self, **arrays):
         return type(self)(self.n_points, self.slots, **arrays)
 
-    def take(self, index, skip=()) -> "_Rows":
-        """The rows at index; fields in `skip` are not copied (left zero, unread pages)."""
-        return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS if f not in skip})
+    def take(self, index) -> "_Rows":
+        return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS})
 
     def kept_with(self, index, arrivals: "_Rows", skip=()) -> "_Rows":
         """The rows at index followed by `arrivals`, each field gathered straight into its new
-        array (one pass: take-then-concatenate copied every history slot twice); fields in
+        array (one pass: taking then concatenating copied every history slot twice); fields in
         `skip` are left zero (unread pages)."""
         n_keep = len(index)
         arrays = {}
@@ -71,13 +71,6 @@ class _Rows:
             out[n_keep:] = getattr(arrivals, f)
             arrays[f] = out
         return self._like(**arrays)
-
-    @classmethod
-    def concat(cls, parts: list["_Rows"], n_points: int, slots: int, skip=()) -> "_Rows":
-        if not parts:
-            return cls(n_points, slots)
-        return cls(n_points, slots,
-                   **{f: np.concatenate([getattr(p, f) for p in parts]) for f in cls.FIELDS if f not in skip})
 
     # one float64 row per grain, for buffer-based MPI messages
     def width(self) -> int:

@@ -69,4 +69,5 @@ def dropped_spring_energy(n, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_po
                     kept = True
                     break
             if not kept:
-                exact_add(energy, EN_SPRINGS_DROPPED, (0.5 if partner >= 0 else 1.0) * 0.5 * k_t * h_xi[a, s] * h_xi[a, s])
+                share = 0.5 if partner >= 0 else 1.0
+                exact_add(energy, EN_SPRINGS_DROPPED, share * 0.5 * k_t * h_xi[a, s] * h_xi[a, s])
