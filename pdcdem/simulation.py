@@ -26,7 +26,7 @@ from .parallel.strips import Box, Strips
 from .physics import history
 from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
-from .physics.guard import (GF_LOST_CENTRE, GF_MAX_POINTS, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP, GF_STOP, GUARD_FLAGS,
+from .physics.guard import (GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP, GF_STOP, GUARD_FLAGS,
                            grain_sums, guard_buffers)
 from .physics.guard import kinetic_energy as add_kinetic
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
@@ -45,6 +45,9 @@ TEST_FAULT = "PDCDEM_TEST_FAULT"
 MIN_POINTS = 7
 # default Verlet skin, in units of the smallest radius: fewer rebuilds against longer lists
 SKIN_RADII = 0.3
+# steps between spatial sorts of the owned grains (at the next list build; LAMMPS's atom sort
+# default): grains mix slowly, and a sort gathers every field of every grain
+SORT_EVERY = 1000
 
 
 class SimulationError(RuntimeError):
@@ -118,7 +121,10 @@ class Simulation:
         self._fault = (int(fault[1]), fault[2]) if len(fault) == 3 and int(fault[0]) == self.strips.rank else None
         self.rebuilds = 0  # list builds on this rank (the same count on every rank)
         self._balanced_at = 0
+        self.verlet = scene["time.integrator"] == "velocity_verlet"
+        self._moved_next = None  # the largest displacement after the next drift (the guard's)
         self.contact_points = np.zeros(len(self.grains), np.int64)
+        self._sort()
         self._build(0)
         self._refresh()
         self.compute_forces(dt_hist=0.0)
@@ -205,16 +211,6 @@ class Simulation:
         recorder.start(self)
 
     # ---- one step
-    def _move(self, h):
-        from .physics.integrate import drift
-        g = self.grains
-        drift(len(g), g.pos, g.angle, g.vel, g.spin, h)
-
-    def _kick(self, h):
-        from .physics.integrate import kick
-        g = self.grains
-        kick(len(g), g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, h)
-
     def _after_move(self):
         """Rebuild the lists and the halo if a grain has moved too far (folding, migrating and
         balancing then), else refresh the halo copies in place; surface points follow."""
@@ -232,12 +228,17 @@ class Simulation:
     def _rebuild_due(self) -> bool:
         """Collective: some grain may have come within reach of one not in its list. A pair's
         distance changes by at most the two grains' displacements since the build, plus, across
-        the Lees-Edwards seam, the growth of dX; the lists hold pairs up to one skin beyond reach."""
+        the Lees-Edwards seam, the growth of dX; the lists hold pairs up to one skin beyond reach.
+        The largest displacement is the one the last guard reduced (its pass predicted this
+        drift with the drift's own operations, so it is exact); after a restore it is reduced
+        here."""
         if self.skin == 0.0 or self.strips.edges_moved:
             return True
-        from .physics.neighbours import max_displacement
-        g = self.grains
-        moved = self.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
+        moved, self._moved_next = self._moved_next, None
+        if moved is None:
+            from .physics.neighbours import max_displacement
+            g = self.grains
+            moved = self.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
         seam = abs(self.box.le_velocity) * (self.t - self.t_build) if self.strips.ring else 0.0
         return 2.0 * moved + seam > self.skin
 
@@ -249,8 +250,21 @@ class Simulation:
             self._balanced_at = self.step_count
             self.strips.balance(g.pos[:, 1], 1.0 + self.contact_points)
         self.grains = self.strips.migrate(g)
+        if self.step_count - self._sorted_at >= SORT_EVERY:
+            self._sort()
         self.grains.pos_ref[:] = self.grains.pos
         self._build(self.step_count)
+
+    def _sort(self):
+        """Put the owned grains in spatial order (rows of cells one reach high), so that
+        neighbours sit close in memory: the kernels' reads of a neighbour then mostly hit the
+        cache (at 57k DEM grains the contact kernel and list build are ~1.5x faster sorted).
+        Forces are summed in global-id order, so the order of the rows changes no result."""
+        from .physics.neighbours import spatial_order
+        g = self.grains
+        self._sorted_at = self.step_count
+        if len(g) > 1:
+            self.grains = g.take(spatial_order(g.pos, self.reach + self.skin))
 
     def _build(self, step: int):
         """Halo and neighbour lists for the positions at the build of `step` (pos_ref), into
@@ -261,6 +275,9 @@ class Simulation:
         self.plan, halo, halo_ref = self.strips.build_halo(g, self.t_build)
         t0 = time.perf_counter()
         self.asm = Assembled.around(g, halo)
+        if len(self.walls):
+            from .physics.walls import wall_candidates
+            self.wall_near = wall_candidates(g.pos_ref, g.radius, self.walls, self.skin)
         self.lists = None
         if len(g):
             ref = np.concatenate([g.pos_ref, halo_ref])
@@ -276,31 +293,32 @@ class Simulation:
         self.strips.refresh_halo(self.plan, asm, self.t)
 
     def step(self):
+        from .physics.integrate import kick_correct, kick_drift, predict
         t0 = time.perf_counter()
         dt = self.dt
-        if self.scene["time.integrator"] == "velocity_verlet":
-            self._kick(0.5 * dt)
-            self._move(dt)
+        g = self.grains
+        if self.verlet:
             # The dashpots and springs need v(t+dt), not the half-step velocity: predict it
             # with the old forces and correct once the new ones are known. Without this the
             # scheme is leapfrog (the same positions as semi-implicit Euler) and restitution
             # is off by ~1% at 50 steps per collision.
-            self._kick(0.5 * dt)
+            predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, 0.5 * dt, dt)
             self.step_count += 1
             self.t = self.step_count * dt
             self.timers["integrate"] += time.perf_counter() - t0
             self._after_move()
             g = self.grains
-            f_old, t_old = g.force.copy(), g.torque.copy()
+            # the old forces for the correction: the arrays themselves, the new ones go to
+            # last step's spare pair (cheaper than copying them)
+            f_old, t_old = g.force, g.torque
+            g.force, g.torque = self._spare_forces(len(g))
             self.compute_forces(dt)
+            self._forces_spare = (f_old, t_old)
             t1 = time.perf_counter()
-            from .physics.integrate import kick_correct
-            g = self.grains
             self._state_sum = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass,
-                                           g.inertia, 0.5 * dt, g.pos)
+                                           g.inertia, 0.5 * dt, g.pos, g.pos_ref, dt)
         else:  # semi-implicit Euler: forces at the current state were computed last step
-            self._kick(dt)
-            self._move(dt)
+            kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, dt)
             self.step_count += 1
             self.t = self.step_count * dt
             self.timers["integrate"] += time.perf_counter() - t0
@@ -314,6 +332,12 @@ class Simulation:
         for r in self.recorders:
             r.after_step(self)
 
+    def _spare_forces(self, n):
+        spare, self._forces_spare = getattr(self, "_forces_spare", None), None
+        if spare is not None and len(spare[1]) == n:
+            return spare
+        return np.empty((n, 2)), np.empty(n)
+
     def compute_forces(self, dt_hist: float):
         t0 = time.perf_counter()
         g, asm = self.grains, self.asm
@@ -324,7 +348,8 @@ class Simulation:
         stats = np.zeros(STATS_SIZE)
         energy = accumulator()
         new = self._fresh_history(n_own)
-        self.contact_points = np.zeros(n_own, np.int64)
+        if self.dcdem or len(self.contact_points) != n_own:  # DEM leaves it zero
+            self.contact_points = np.zeros(n_own, np.int64)
         if n_own:
             start, index = self.lists
         t1 = time.perf_counter()
@@ -351,7 +376,7 @@ class Simulation:
                             g.force, g.torque, stats, energy)
             if len(self.walls):
                 from .physics.walls import dem_wall_forces
-                dem_wall_forces(n_own, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
+                dem_wall_forces(self.wall_near, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
                                 dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                                 g.force, g.torque, self.wall_force, stats, energy)
             # energy ledger: tangential springs of the contacts that ended this step
@@ -388,15 +413,18 @@ class Simulation:
         to say."""
         g, stats, energy, total = self.grains, self._stats_local, self._energy_local, self._state_sum
         if total is None:  # not taken by the velocity Verlet correction (semi-implicit Euler, a start)
-            total = grain_sums(len(g), g.pos, g.vel, g.spin, g.force, g.torque)
+            total = grain_sums(len(g), g.pos, g.vel, g.spin, g.force, g.torque, g.mass, g.pos_ref,
+                               0.5 * self.dt if self.verlet else self.dt, self.dt)
+        total, moved = total
         self._state_sum = None
         # the exact kinetic energy only when a recorder reads it this step (the same on every rank)
         self.kinetic_known = self._want_kinetic()
         if self.kinetic_known:
             add_kinetic(len(g), g.vel, g.spin, g.mass, g.inertia, energy)
         to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
-        guard_buffers(stats, total, float(self.stop_signal), to_sum, to_max)
+        guard_buffers(stats, total, moved, float(self.stop_signal), to_sum, to_max)
         self.stats, flags, energy = self.strips.step_reduction(to_sum, to_max, energy)
+        self._moved_next = math.sqrt(flags[GF_MOVED])  # for the next step's rebuild test
         read_back(energy, self.energy)
         self.stop_requested = bool(flags[GF_STOP])
         self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[GF_OVERLAP], flags[GF_MAX_POINTS]
@@ -472,6 +500,8 @@ class Simulation:
         self.wall_force[:] = 0.0
         self.contact_points = np.zeros(len(self.grains), np.int64)
         self._balanced_at = self.step_count
+        self._moved_next = None
+        self._sort()
         self._build(checkpoint.build_step)
         self._refresh()
 

@@ -50,8 +50,8 @@ class _Rows:
     def __len__(self):
         return len(self.gid)
 
-    def _like(self, **arrays):
-        return type(self)(self.n_points, self.slots, **arrays)
+    def _like(self, n=0, **arrays):
+        return type(self)(self.n_points, self.slots, n, **arrays)
 
     def take(self, index) -> "_Rows":
         return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS})
@@ -70,7 +70,7 @@ class _Rows:
             np.take(a, index, axis=0, out=out[:n_keep])
             out[n_keep:] = getattr(arrivals, f)
             arrays[f] = out
-        return self._like(**arrays)
+        return self._like(n_keep + len(arrivals), **arrays)
 
     # one float64 row per grain, for buffer-based MPI messages
     def width(self) -> int:

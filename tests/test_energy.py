@@ -89,13 +89,13 @@ def test_guard_probe_catches_an_infinite_force_on_a_grain_at_rest():
     spin, torque, mass = np.zeros(n), np.zeros(n), np.ones(n)
     stats = np.zeros(STATS_SIZE)
     to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
-    guard_buffers(stats, grain_sums(n, pos, vel, spin, force, torque), 0.0, to_sum, to_max)
+    guard_buffers(stats, *grain_sums(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0), 0.0, to_sum, to_max)
     assert to_max[GF_NONFINITE] == 0.0
     force[1, 0] = np.inf
-    guard_buffers(stats, grain_sums(n, pos, vel, spin, force, torque), 0.0, to_sum, to_max)
+    guard_buffers(stats, *grain_sums(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0), 0.0, to_sum, to_max)
     assert to_max[GF_NONFINITE] == 1.0
     force[1, 0], vel[2, 1] = 0.0, np.nan  # and a NaN velocity, however it ended there
-    guard_buffers(stats, grain_sums(n, pos, vel, spin, force, torque), 0.0, to_sum, to_max)
+    guard_buffers(stats, *grain_sums(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0), 0.0, to_sum, to_max)
     assert to_max[GF_NONFINITE] == 1.0
 
 

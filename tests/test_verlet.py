@@ -88,6 +88,13 @@ def test_kept_lists_hold_every_pair_and_give_the_forces_of_fresh_lists(name, met
     assert sim.skin == pytest.approx(0.3 * 0.02)  # the default, 0.3 R_min
 
 
+def by_gid(sim, field):
+    """A field of the owned grains in global-id order (the rows' order is the spatial sort's,
+    which depends on the skin)."""
+    g = sim.grains
+    return getattr(g, field)[np.argsort(g.gid)]
+
+
 @pytest.mark.parametrize("method", ["dem", "dcdem"])
 @pytest.mark.parametrize("name", ["normal_impact", "oblique_impact"])
 def test_kept_lists_give_the_bits_of_rebuilding_every_step(name, method):
@@ -98,7 +105,7 @@ def test_kept_lists_give_the_bits_of_rebuilding_every_step(name, method):
     assert every.rebuilds == every.step_count + 1
     assert kept.rebuilds <= every.rebuilds / 20, kept.rebuilds
     for f in STATE + (("points",) if method == "dcdem" else ()):
-        assert np.array_equal(getattr(kept.grains, f), getattr(every.grains, f)), f
+        assert np.array_equal(by_gid(kept, f), by_gid(every, f)), f
 
 
 def test_shear_cell_before_any_fold_gives_the_bits_of_rebuilding_every_step():
@@ -115,7 +122,7 @@ def test_shear_cell_before_any_fold_gives_the_bits_of_rebuilding_every_step():
             break
         contacts += kept.stats[ST_CONTACTS]
         for f in STATE:
-            assert np.array_equal(getattr(kept.grains, f), getattr(every.grains, f)), (f, kept.step_count)
+            assert np.array_equal(by_gid(kept, f), by_gid(every, f)), (f, kept.step_count)
     assert kept.step_count >= 200 and every.rebuilds == kept.step_count + 1
     assert 4 <= kept.rebuilds <= kept.step_count / 15, kept.rebuilds
     assert contacts > 100
@@ -134,3 +141,25 @@ def test_restart_between_builds_continues_the_uninterrupted_run(tmp_path):
     assert again.sim.rebuilds - 2 == full.sim.rebuilds - part.sim.rebuilds
     assert_same_datasets(tmp_path / "full" / "shear_cell.checkpoint.h5", ckpt.path)
     assert math.isclose(again.sim.t, full.sim.t)
+
+
+@pytest.mark.parametrize("integrator", ["velocity_verlet", "semi_implicit_euler"])
+@pytest.mark.parametrize("name", ["shear_cell", "lees_edwards_shear"])
+def test_the_guard_predicts_the_displacement_the_next_drift_gives(name, integrator):
+    """The rebuild test reads the largest displacement since the build that the last guard
+    predicted from the state it checked (so the test rides on the guard's reduction): it must
+    be the very bits the drift then gives, at every step, builds and folds included."""
+    from pdcdem.physics.neighbours import max_displacement
+    sim = Simulation(load(name, scene__method="dem", time__integrator=integrator, **SMALL), COMM)
+    seen = []
+    due = sim._rebuild_due
+
+    def checked():
+        g = sim.grains
+        seen.append((sim._moved_next, max_displacement(g.pos, g.pos_ref, len(g))))
+        return due()
+
+    sim._rebuild_due = checked
+    sim.run(300)
+    assert len(seen) == 300 and sim.rebuilds >= 5
+    assert all(predicted == actual for predicted, actual in seen), [s for s in seen if s[0] != s[1]][:3]

@@ -39,8 +39,14 @@ def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_ind
             b = nbr_index[s]
             ex = pos[b, 0] - pos[a, 0]
             ey = pos[b, 1] - pos[a, 1]
-            d = math.sqrt(ex * ex + ey * ey)
-            overlap = radius[a] + radius[b] - d
+            d2 = ex * ex + ey * ey
+            r_sum = radius[a] + radius[b]
+            # most listed pairs do not touch: a squared test with a margin far above round-off
+            # skips them without the square root, the exact test below decides the rest
+            if d2 > 1.000001 * r_sum * r_sum:
+                continue
+            d = math.sqrt(d2)
+            overlap = r_sum - d
             if overlap <= 0.0:
                 continue
             if d > 0.0:

@@ -12,20 +12,34 @@ from numba import njit
 from .dem import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_POINTS, ST_OVERFLOW
 from .ledger import EN_KINETIC, exact_add
 
-# to_max: the flags
-GF_OVERLAP, GF_OVERFLOW, GF_NONFINITE, GF_MAX_POINTS, GF_LOST_CENTRE, GF_STOP = range(6)
-GUARD_FLAGS = 6
+# to_max: the flags, and the squared displacement since the list build after the next drift
+GF_OVERLAP, GF_OVERFLOW, GF_NONFINITE, GF_MAX_POINTS, GF_LOST_CENTRE, GF_STOP, GF_MOVED = range(7)
+GUARD_FLAGS = 7
 
 
 @njit(cache=True)
-def grain_sums(n, pos, vel, spin, force, torque):
-    """The sum of every position, velocity, spin, force and torque component of the owned
-    grains: finite only if all are (the non-finite check; integrate.kick_correct takes the
-    same sum in its pass, so a velocity Verlet step needs no pass of its own)."""
+def grain_sums(n, pos, vel, spin, force, torque, mass, pos_ref, kick, dt):
+    """(sum of every position, velocity, spin, force and torque component of the owned
+    grains, largest squared displacement from pos_ref after the next step's drift). The sum
+    is finite only if all are (the non-finite check); the displacement decides the next
+    step's list rebuild, so that test rides on this step's reduction. integrate.kick_correct
+    takes both in its pass, so a velocity Verlet step needs no pass of its own."""
     total = 0.0
+    moved = 0.0
     for a in range(n):
         total += state_sum(a, pos, vel, spin, force, torque)
-    return total
+        moved = max(moved, next_displacement2(a, pos, vel, force, mass, pos_ref, kick, dt))
+    return total, moved
+
+
+@njit(inline="always")
+def next_displacement2(a, pos, vel, force, mass, pos_ref, kick, dt):
+    """|x - x_ref|^2 of grain a after the next step's kick (by `kick` seconds of the present
+    force) and drift (dt), with the same operations as integrate.predict / kick_drift, so
+    the same bits as the positions that step will give."""
+    dx = pos[a, 0] + dt * (vel[a, 0] + kick * force[a, 0] / mass[a]) - pos_ref[a, 0]
+    dy = pos[a, 1] + dt * (vel[a, 1] + kick * force[a, 1] / mass[a]) - pos_ref[a, 1]
+    return dx * dx + dy * dy
 
 
 @njit(inline="always")
@@ -43,8 +57,8 @@ def kinetic_energy(n, vel, spin, mass, inertia, energy):
 
 
 @njit(cache=True)
-def guard_buffers(stats, total, stop, to_sum, to_max):
-    """to_sum = stats; to_max = the GF_* flags (total: grain_sums; stop: this rank's request)."""
+def guard_buffers(stats, total, moved, stop, to_sum, to_max):
+    """to_sum = stats; to_max = the GF_* flags (total, moved: grain_sums; stop: this rank's request)."""
     for k in range(stats.shape[0]):
         to_sum[k] = stats[k]
     to_max[GF_OVERLAP] = stats[ST_MAX_OVERLAP]
@@ -53,3 +67,4 @@ def guard_buffers(stats, total, stop, to_sum, to_max):
     to_max[GF_MAX_POINTS] = stats[ST_MAX_POINTS]
     to_max[GF_LOST_CENTRE] = stats[ST_LOST_CENTRE]
     to_max[GF_STOP] = stop
+    to_max[GF_MOVED] = moved

@@ -1,38 +1,57 @@
-"""Time integration of rigid grains: kick (velocities from forces) and drift (positions).
+"""Time integration of rigid grains, one pass over the grains per stage.
 
-Velocity Verlet = kick(dt/2), drift(dt), kick(dt/2) with the old forces (a prediction of
-v(t+dt) for the dashpots), forces, kick_correct(dt/2).
-Semi-implicit Euler (the paper's update) = forces, kick(dt), drift(dt).
+Velocity Verlet = predict (kick dt/2, drift dt, kick dt/2 with the old forces: a prediction
+of v(t+dt) for the dashpots), forces, kick_correct(dt/2).
+Semi-implicit Euler (the paper's update) = forces, kick_drift (kick dt, drift dt).
+The fused passes do the same operations as separate kick and drift passes (h F / m once,
+added twice), so they give the same bits with a third of the memory traffic and divisions.
 """
 from numba import njit
 
-from .guard import state_sum
+from .guard import next_displacement2, state_sum
 
 
 @njit(cache=True)
-def kick(n, vel, spin, force, torque, mass, inertia, h):
+def predict(n, pos, angle, vel, spin, force, torque, mass, inertia, h, dt):
+    """v += h F/m; x += dt v; v += h F/m (and the same for spin and angle), h = dt/2."""
     for a in range(n):
-        vel[a, 0] += h * force[a, 0] / mass[a]
-        vel[a, 1] += h * force[a, 1] / mass[a]
-        spin[a] += h * torque[a] / inertia[a]
+        dvx = h * force[a, 0] / mass[a]
+        dvy = h * force[a, 1] / mass[a]
+        dw = h * torque[a] / inertia[a]
+        vx = vel[a, 0] + dvx
+        vy = vel[a, 1] + dvy
+        w = spin[a] + dw
+        pos[a, 0] += dt * vx
+        pos[a, 1] += dt * vy
+        angle[a] += dt * w
+        vel[a, 0] = vx + dvx
+        vel[a, 1] = vy + dvy
+        spin[a] = w + dw
 
 
 @njit(cache=True)
-def drift(n, pos, angle, vel, spin, h):
+def kick_drift(n, pos, angle, vel, spin, force, torque, mass, inertia, dt):
+    """v += dt F/m, then x += dt v (semi-implicit Euler)."""
     for a in range(n):
-        pos[a, 0] += h * vel[a, 0]
-        pos[a, 1] += h * vel[a, 1]
-        angle[a] += h * spin[a]
+        vel[a, 0] += dt * force[a, 0] / mass[a]
+        vel[a, 1] += dt * force[a, 1] / mass[a]
+        spin[a] += dt * torque[a] / inertia[a]
+        pos[a, 0] += dt * vel[a, 0]
+        pos[a, 1] += dt * vel[a, 1]
+        angle[a] += dt * spin[a]
 
 
 @njit(cache=True)
-def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inertia, h, pos):
+def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inertia, h, pos, pos_ref, dt):
     """Replace a predicted kick made with the old forces by one with the new forces; returns
-    the guard's non-finite check sum of the final state (physics/guard.py: grain_sums)."""
+    the guard's sums of the final state (physics/guard.py: grain_sums): the non-finite check
+    and the squared displacement the next step's drift will give, from its own operations."""
     total = 0.0
+    moved = 0.0
     for a in range(n):
         vel[a, 0] += h * (force[a, 0] - force_old[a, 0]) / mass[a]
         vel[a, 1] += h * (force[a, 1] - force_old[a, 1]) / mass[a]
         spin[a] += h * (torque[a] - torque_old[a]) / inertia[a]
         total += state_sum(a, pos, vel, spin, force, torque)
-    return total
+        moved = max(moved, next_displacement2(a, pos, vel, force, mass, pos_ref, h, dt))
+    return total, moved

@@ -49,6 +49,14 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
     for a in range(n_all):
         order[fill[cell[a]]] = a
         fill[cell[a]] += 1
+    # the grains' coordinates in cell order, so the sweep reads them sequentially (gathering
+    # them through `order` at each candidate made the sweep ~1.3x slower at 57k grains)
+    xs = np.empty(n_all)
+    ys = np.empty(n_all)
+    rs = np.empty(n_all)
+    for s in range(n_all):
+        b = order[s]
+        xs[s], ys[s], rs[s] = pos[b, 0], pos[b, 1], radius[b]
 
     # one sweep, appending to `index`, sized for every grain of each owned grain's 3x3 cells
     # (counted from the cell starts alone): a count-then-fill pair of sweeps scanned every cell
@@ -67,24 +75,25 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
         cx = cell[a] % nx
         cy = cell[a] // nx
         xa, ya, ra = pos[a, 0], pos[a, 1], radius[a]
+        c_lo, c_hi = max(0, cx - 1), min(nx, cx + 2)
         for jy in range(max(0, cy - 1), min(ny, cy + 2)):
-            for jx in range(max(0, cx - 1), min(nx, cx + 2)):
-                c = jx + nx * jy
-                for s in range(cell_start[c], cell_start[c + 1]):
+            # the three cells of a row are consecutive in the cell order: one range
+            for s in range(cell_start[c_lo + nx * jy], cell_start[c_hi + nx * jy]):
+                dx = xs[s] - xa
+                dy = ys[s] - ya
+                reach = ra + rs[s] + margin  # the same sum as the kernels'
+                if dx * dx + dy * dy < reach * reach:
                     b = order[s]
                     if b == a:
                         continue
-                    dx = pos[b, 0] - xa
-                    dy = pos[b, 1] - ya
-                    reach = ra + radius[b] + margin  # the same sum as the kernels'
-                    if dx * dx + dy * dy < reach * reach:
-                        # insertion sort by global id keeps the list ordered
-                        j = k
-                        while j > start[a] and gid[index[j - 1]] > gid[b]:
-                            index[j] = index[j - 1]
-                            j -= 1
-                        index[j] = b
-                        k += 1
+                    # insertion sort by global id keeps the list ordered
+                    gb = gid[b]
+                    j = k
+                    while j > start[a] and gid[index[j - 1]] > gb:
+                        index[j] = index[j - 1]
+                        j -= 1
+                    index[j] = b
+                    k += 1
     start[n_own] = k
     index = index[:k]
     return start, index
@@ -100,3 +109,9 @@ def max_displacement(pos, pos_ref, n):
         dy = pos[a, 1] - pos_ref[a, 1]
         m = max(m, dx * dx + dy * dy)
     return math.sqrt(m)
+
+
+def spatial_order(pos, cell):
+    """A permutation that puts grains in rows of cells `cell` high, by x within a row (the
+    order of a sweep over the cell list), so neighbours sit close in memory."""
+    return np.lexsort((pos[:, 0], np.floor(pos[:, 1] / cell)))

@@ -5,6 +5,7 @@ history partner -1-k (history.WALL_BOTTOM, WALL_TOP). A wall counts as infinite 
 """
 import math
 
+import numpy as np
 from numba import njit
 
 from .dem import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, note_overlap
@@ -15,12 +16,23 @@ from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force,
 from .surface import arc_range, chord_normal, ensure_placed
 
 
+def wall_candidates(pos_ref, radius, walls, skin):
+    """The owned grains that may touch a wall before the next list build: a grain moves less
+    than half the skin between builds (a wall kernel then loops over these, not all grains)."""
+    near = np.zeros(len(pos_ref), bool)
+    for y_w, side, _ in walls:
+        near |= (pos_ref[:, 1] - y_w) * side < radius + skin
+    return np.flatnonzero(near)
+
+
 @njit(cache=True)
-def dem_wall_forces(n_own, pos, vel, spin, radius, mass, gid, walls, law, dt_hist,
+def dem_wall_forces(near, pos, vel, spin, radius, mass, gid, walls, law, dt_hist,
                     h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                     force, torque, wall_force, stats, energy):
-    """Add wall contact forces on owned grains; wall_force[k] receives the reaction on wall k."""
-    for a in range(n_own):
+    """Add wall contact forces on the owned grains `near` (ascending: those that can reach a
+    wall before the next list build, wall_candidates); wall_force[k] receives the reaction
+    on wall k."""
+    for a in near:
         for w in range(walls.shape[0]):
             y_w, side, u_w = walls[w, 0], walls[w, 1], walls[w, 2]
             lever = (pos[a, 1] - y_w) * side  # centre-to-wall distance
