@@ -26,10 +26,10 @@ from .parallel.strips import Box, Strips
 from .physics import history
 from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
                           ST_OVERFLOW, ST_POINTS, STATS_SIZE)
-from .physics.guard import (GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP, GF_STOP, GUARD_FLAGS,
-                           grain_sums, guard_buffers)
-from .physics.guard import kinetic_energy as add_kinetic
+from .physics.guard import (GF_ALARM, GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP,
+                           GF_STOP, GUARD_FLAGS, guard_pass)
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
+from .physics.ledger import kinetic_energy as add_kinetic
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
 from .scene import Scene, SceneError
 from .state import Assembled, Grains
@@ -111,7 +111,8 @@ class Simulation:
         self.wall_force = np.zeros((len(self.walls), 2))
         self.stats = np.zeros(STATS_SIZE)
         self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo", "guard"), 0.0)
-        self.energy = np.zeros(ENERGY_TERMS)  # this step's energy ledger terms, all ranks (physics/ledger.py)
+        self._guard_buf = np.zeros(STATS_SIZE + GUARD_FLAGS)
+        self._overlap_limit = float(scene["guards.max_overlap_fraction"])
         self.warned_lost_centre = False
         self.recorders = []
         # stop_signal: set on this rank (SIGTERM); stop_requested: the collective verdict of
@@ -315,8 +316,9 @@ class Simulation:
             self.compute_forces(dt)
             self._forces_spare = (f_old, t_old)
             t1 = time.perf_counter()
-            self._state_sum = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass,
-                                           g.inertia, 0.5 * dt, g.pos, g.pos_ref, dt)
+            self._checked = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass, g.inertia,
+                                         0.5 * dt, g.pos, g.pos_ref, dt, self._stats_local, float(self.stop_signal),
+                                         self._overlap_limit, self.warned_lost_centre, self._guard_buf)
         else:  # semi-implicit Euler: forces at the current state were computed last step
             kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, dt)
             self.step_count += 1
@@ -388,8 +390,9 @@ class Simulation:
         t2 = time.perf_counter()
         self.timers["neighbours"] += t1 - t0
         self.timers["contacts"] += t2 - t1
-        self._stats_local, self._energy_local = stats, energy  # reduced by the guard at the end of the step
-        self._state_sum = None  # the guard's non-finite check sum, if the step's last pass takes it
+        # reduced by the guard at the end of the step; the energy terms are the ledger's
+        self._stats_local, self.energy_terms = stats, energy
+        self._checked = None  # the guard's (alarm, displacement), if the step's last pass takes them
 
     def _fresh_history(self, n_own):
         """Empty spring lists for this step: last step's old lists, cleared, when their shape
@@ -408,30 +411,31 @@ class Simulation:
 
     def _guard(self):
         """Collective check each step: the same verdict, and the same message, on all ranks.
-        One kernel fills the reduction buffers (physics/guard.py), one collective reduces them
-        with the energy ledger's terms; the message is only formatted when there is something
-        to say."""
-        g, stats, energy, total = self.grains, self._stats_local, self._energy_local, self._state_sum
-        if total is None:  # not taken by the velocity Verlet correction (semi-implicit Euler, a start)
-            total = grain_sums(len(g), g.pos, g.vel, g.spin, g.force, g.torque, g.mass, g.pos_ref,
-                               0.5 * self.dt if self.verlet else self.dt, self.dt)
-        total, moved = total
-        self._state_sum = None
-        # the exact kinetic energy only when a recorder reads it this step (the same on every rank)
-        self.kinetic_known = self._want_kinetic()
-        if self.kinetic_known:
-            add_kinetic(len(g), g.vel, g.spin, g.mass, g.inertia, energy)
-        to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
-        guard_buffers(stats, total, moved, float(self.stop_signal), to_sum, to_max)
-        self.stats, flags, energy = self.strips.step_reduction(to_sum, to_max, energy)
-        self._moved_next = math.sqrt(flags[GF_MOVED])  # for the next step's rebuild test
-        read_back(energy, self.energy)
+        The step's last pass over the grains fills the guard's buffer and says whether
+        anything needs a closer look (physics/guard.py); on more than one rank one collective
+        reduces it. The message is only formatted when there is something to say."""
+        g, stats, checked, buf = self.grains, self._stats_local, self._checked, self._guard_buf
+        if checked is None:  # not taken by the velocity Verlet correction (semi-implicit Euler, a start)
+            checked = guard_pass(len(g), g.pos, g.vel, g.spin, g.force, g.torque, g.mass, g.pos_ref,
+                                 0.5 * self.dt if self.verlet else self.dt, self.dt, stats, float(self.stop_signal),
+                                 self._overlap_limit, self.warned_lost_centre, buf)
+        self._checked = None
+        alarm, moved = checked
+        if self.strips.size > 1:
+            buf = self.strips.guard_reduction(buf, STATS_SIZE)
+            flags = buf[STATS_SIZE:]
+            alarm, moved = flags[GF_ALARM], flags[GF_MOVED]
+            stats = buf[:STATS_SIZE]
+            stats[ST_MAX_OVERLAP], stats[ST_MAX_POINTS] = flags[GF_OVERLAP], flags[GF_MAX_POINTS]
+        self.stats = stats
+        self._moved_next = math.sqrt(moved)  # for the next step's rebuild test
+        if alarm:
+            self._alarm(buf[STATS_SIZE:])
+
+    def _alarm(self, flags):
+        """What the guard stops on (or warns of), from the reduced flags: the same on every rank."""
+        stats, limit = self._stats_local, self._overlap_limit
         self.stop_requested = bool(flags[GF_STOP])
-        self.stats[ST_MAX_OVERLAP], self.stats[ST_MAX_POINTS] = flags[GF_OVERLAP], flags[GF_MAX_POINTS]
-        limit = self.scene["guards.max_overlap_fraction"]
-        if not (flags[GF_NONFINITE] or flags[GF_OVERFLOW] or flags[GF_OVERLAP] > limit
-                or (flags[GF_LOST_CENTRE] and not self.warned_lost_centre)):
-            return
         where = f"step {self.step_count} (t = {self.t:.6g} s)"
         if flags[GF_NONFINITE]:
             bad = self._first_bad_gid()
@@ -453,21 +457,13 @@ class Simulation:
                      "the candidate radius ds, so their contact centre has no partner points and the pair "
                      "force drops (SPEC 3.9); consider dcdem.candidate_radius = 'ds_plus_overlap'")
 
-    def _want_kinetic(self) -> bool:
-        """Whether a recorder reads this step's kinetic energy (the ledger: at its rows)."""
-        ledger = getattr(self, "ledger", None)
-        if ledger is None:  # the first guard, before the recorders exist
-            return True
-        return any(r.wants_kinetic(self.step_count) for r in self.recorders if hasattr(r, "wants_kinetic"))
-
     def kinetic_energy(self) -> float:
-        """Collective: the kinetic energy of all grains now, summed exactly as the guard does
-        (the same bits on any number of ranks)."""
+        """Collective: the kinetic energy of all grains now, summed exactly (the same bits on
+        any number of ranks)."""
         g, energy = self.grains, accumulator()
         add_kinetic(len(g), g.vel, g.spin, g.mass, g.inertia, energy)
-        _, _, energy = self.strips.step_reduction(np.zeros(0), np.zeros(0), energy)
         out = np.zeros(ENERGY_TERMS)
-        read_back(energy, out)
+        read_back(self.strips.exact_sum(energy), out)
         return float(out[EN_KINETIC])
 
     def _first_bad_gid(self):

@@ -13,8 +13,8 @@ from mpi4py import MPI
 
 from numba import njit
 
-from pdcdem.physics.dem import STATS_SIZE
-from pdcdem.physics.guard import GF_NONFINITE, GUARD_FLAGS, grain_sums, guard_buffers
+from pdcdem.physics.dem import ST_MAX_OVERLAP, STATS_SIZE
+from pdcdem.physics.guard import GF_NONFINITE, GUARD_FLAGS, guard_pass
 from pdcdem.physics.ledger import accumulator, exact_add, read_back
 from pdcdem.simulation import Simulation
 
@@ -83,20 +83,24 @@ def test_shear_cell_ledger_with_walls():
 
 def test_guard_probe_catches_an_infinite_force_on_a_grain_at_rest():
     """The non-finite check is one sum of the grains' state and forces: an infinite force on a
-    grain at rest flags it."""
+    grain at rest flags it, and raises the alarm that sends the guard to its slow path."""
     n = 3
     pos, vel, force = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
     spin, torque, mass = np.zeros(n), np.zeros(n), np.ones(n)
     stats = np.zeros(STATS_SIZE)
-    to_sum, to_max = np.empty(STATS_SIZE), np.empty(GUARD_FLAGS)
-    guard_buffers(stats, *grain_sums(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0), 0.0, to_sum, to_max)
-    assert to_max[GF_NONFINITE] == 0.0
+    buf = np.empty(STATS_SIZE + GUARD_FLAGS)
+
+    def alarm():
+        return guard_pass(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0, stats, 0.0, 0.2, False, buf)[0]
+
+    assert alarm() == 0 and buf[STATS_SIZE + GF_NONFINITE] == 0.0
     force[1, 0] = np.inf
-    guard_buffers(stats, *grain_sums(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0), 0.0, to_sum, to_max)
-    assert to_max[GF_NONFINITE] == 1.0
+    assert alarm() == 1 and buf[STATS_SIZE + GF_NONFINITE] == 1.0
     force[1, 0], vel[2, 1] = 0.0, np.nan  # and a NaN velocity, however it ended there
-    guard_buffers(stats, *grain_sums(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0), 0.0, to_sum, to_max)
-    assert to_max[GF_NONFINITE] == 1.0
+    assert alarm() == 1 and buf[STATS_SIZE + GF_NONFINITE] == 1.0
+    vel[2, 1] = 0.0
+    stats[ST_MAX_OVERLAP] = 0.3  # beyond the limit 0.2
+    assert alarm() == 1 and buf[STATS_SIZE + GF_NONFINITE] == 0.0
 
 
 def test_exact_sums_do_not_depend_on_order_or_split():

@@ -23,7 +23,15 @@ is an alpha-weighted mean of point-pair forces, and not the gradient of any ener
 energies (physics/dcdem.py); the balance error is then the integration error plus the work
 of the DCDEM force that this energy does not account for, which does not go to zero with dt
 (the accuracy study shows both against dt).
-The relative error divides by E(0) plus the energy the walls have put in (integral |P_wall|).
+The relative error divides by E(0) plus the energy the walls have put in (the integral of
+|P_wall|, wall by wall).
+
+The books are kept in exact integer sums (physics/ledger.py): each rank adds every step's
+terms to its running sums (`fold`), and the ranks' sums are reduced only at the rows the
+books keep, every `stride` steps. A trapezoid integral over steps b..n is then
+h (p_b + 2 sum_{b<k<=n} p_k - p_n), from the running sum and the ends. So between rows a
+step costs the books one small kernel and no communication, and every row has the same
+bits on any number of ranks.
 """
 from __future__ import annotations
 
@@ -32,17 +40,18 @@ import math
 import numpy as np
 
 from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WORK, EN_KINETIC, EN_SPRING,
-                              EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_POWER)
+                              EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_IN, EN_WALL_POWER, EN_WALL_POWER_TOP,
+                              ENERGY_TERMS, accumulator, fold, kinetic_energy, normalise, read_back)
 
 COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "friction_gain",
            "balance_error", "relative_error")
 
 
 class EnergyLedger:
-    """Recorder kept by every Simulation. Integrates the ledger each step from the terms
-    the step's guard reduced (no extra communication; the same bits on any number of ranks)
+    """Recorder kept by every Simulation. Adds each step's terms to this rank's running sums
     and keeps a row every `stride` steps, at most about `max_rows` rows over the planned run,
-    plus the first and last; the balance error is taken at the rows."""
+    plus the first and last: the rows reduce the sums over the ranks (exactly), and the
+    balance error is taken at them."""
 
     def __init__(self, max_rows: int = 10000):
         self.max_rows = max_rows
@@ -52,66 +61,72 @@ class EnergyLedger:
 
     # ---- recorder protocol
     def start(self, sim):
+        self.strips = sim.strips
         self._base(sim)
         remaining = max(1, sim.n_steps - sim.step_count)
         self.stride = max(1, math.ceil(remaining / self.max_rows))
         self.last_planned = sim.n_steps
         self._keep(sim)
 
-    def wants_kinetic(self, step: int) -> bool:
-        """The guard sums the kinetic energy (exactly, ~3 ns a grain) only on the steps the
-        books read it: their rows, the planned last step, and a restart of the books."""
-        return (self.last_step is None or step != self.last_step + 1 or step % self.stride == 0
-                or step >= self.last_planned)
-
     def after_step(self, sim):
         if self.last_step is None or sim.step_count != self.last_step + 1:
-            self._base(sim)  # restored from a checkpoint: the books start again here
-        else:
-            self._advance(sim)
-        if sim.step_count % self.stride == 0:
+            self._base(sim)  # it missed steps: the books start again here
+            return
+        fold(sim.energy_terms, self.run)
+        self.last_step = sim.step_count
+        if sim.step_count % self.stride == 0 or sim.step_count >= self.last_planned:
+            self._read(sim)
             self._keep(sim)
 
     def finish(self, sim):
-        """Collective (every rank finishes at the same step): a last row, with the kinetic
-        energy taken now if this step's guard did not (a run stopped early)."""
+        """Collective (every rank finishes at the same step): a last row, if the last step
+        was not one (a run stopped early)."""
         if self.rows and self.rows[-1][0] != sim.t:
-            if not sim.kinetic_known:
-                self.current = (sim.kinetic_energy(), self.current[1])
+            self._read(sim)
             self._keep(sim)
 
     # ---- bookkeeping
-    def _now(self, sim):
-        e = sim.energy  # this step's terms, summed over all ranks (exactly: physics/ledger.py)
-        return (e[EN_KINETIC], e[EN_SPRING], e[EN_WALL_POWER], e[EN_DASHPOT_POWER])
+    def _reduced(self, sim):
+        """(this step's terms with the kinetic energy now, the running sums), summed over the
+        ranks and read back (collective)."""
+        g = sim.grains
+        step = sim.energy_terms.copy()
+        kinetic_energy(len(g), g.vel, g.spin, g.mass, g.inertia, step)
+        both = sim.strips.exact_sum(np.stack([step, self.run]))
+        now, run = np.zeros(ENERGY_TERMS), np.zeros(ENERGY_TERMS)
+        read_back(both[0], now)
+        read_back(both[1], run)
+        return now, run
 
     def _base(self, sim):
-        ke, spring, p_wall, p_dash = self._now(sim)
+        self.run = accumulator()  # sums over the steps after this one
+        now, _ = self._reduced(sim)
         self.t0 = sim.t
-        self.kinetic0, self.energy0 = ke, ke + spring
+        self.kinetic0, self.energy0 = now[EN_KINETIC], now[EN_KINETIC] + now[EN_SPRING]
+        self.base_power = self._powers(now)
+        self.last_step = sim.step_count
         self.wall_work = self.wall_in = self.dashpot = self.friction = self.friction_gain = self.dropped = 0.0
-        self.prev = (p_wall, p_dash)
-        self.current = (ke, spring)
-        self.last_step = sim.step_count
+        self.current = (now[EN_KINETIC], now[EN_SPRING])
 
-    def _advance(self, sim):
-        ke, spring, p_wall, p_dash = self._now(sim)
+    @staticmethod
+    def _powers(terms):
+        """(wall power, |wall power| wall by wall, dashpot power) of one step's terms."""
+        return (terms[EN_WALL_POWER] + terms[EN_WALL_POWER_TOP],
+                abs(terms[EN_WALL_POWER]) + abs(terms[EN_WALL_POWER_TOP]), terms[EN_DASHPOT_POWER])
+
+    def _read(self, sim):
+        """The books at this step from the reduced sums (collective)."""
+        now, run = self._reduced(sim)
         h = 0.5 * sim.dt
-        p_wall0, p_dash0 = self.prev
-        s = sim.energy
-        self.wall_work += h * (p_wall0 + p_wall)
-        self.wall_in += h * (abs(p_wall0) + abs(p_wall))
-        self.dashpot += h * (p_dash0 + p_dash) + s[EN_STICK_LOSS]
-        self.friction += s[EN_FRICTION_WORK] + s[EN_SPRINGS_DROPPED]
-        self.dropped += s[EN_SPRINGS_DROPPED]
-        self.friction_gain += s[EN_FRICTION_GAIN]
-        self.prev = (p_wall, p_dash)
-        # between rows the guard does not sum the kinetic energy: the balance (and its largest
-        # value) is taken at the rows, every `stride` steps
-        self.current = (ke if sim.kinetic_known else self.current[0], spring)
-        self.last_step = sim.step_count
-        if sim.kinetic_known:
-            self.max_relative_error = max(self.max_relative_error, abs(self.relative_error))
+        (w0, a0, d0), (w1, a1, d1) = self.base_power, self._powers(now)
+        self.wall_work = h * (w0 + 2.0 * (run[EN_WALL_POWER] + run[EN_WALL_POWER_TOP]) - w1)
+        self.wall_in = h * (a0 + 2.0 * run[EN_WALL_IN] - a1)
+        self.dashpot = h * (d0 + 2.0 * run[EN_DASHPOT_POWER] - d1) + run[EN_STICK_LOSS]
+        self.friction = run[EN_FRICTION_WORK] + run[EN_SPRINGS_DROPPED]
+        self.dropped = run[EN_SPRINGS_DROPPED]
+        self.friction_gain = run[EN_FRICTION_GAIN]
+        self.current = (now[EN_KINETIC], now[EN_SPRING])
+        self.max_relative_error = max(self.max_relative_error, abs(self.relative_error))
 
     @property
     def balance_error(self) -> float:
@@ -140,19 +155,24 @@ class EnergyLedger:
                 "dropped", "last_step", "max_relative_error", "stride")
 
     def checkpoint_state(self) -> dict:
-        """The books so far; the same on every rank (they come from reduced sums)."""
+        """Collective: the books so far, with the running sums reduced over the ranks (the
+        same on every rank)."""
         state = {k: getattr(self, k) for k in self._SCALARS}
-        state.update(prev_wall=self.prev[0], prev_dash=self.prev[1], kinetic=self.current[0],
-                     spring=self.current[1], rows=np.array(self.rows, float).reshape(-1, len(COLUMNS)))
+        state.update(base_power=np.array(self.base_power), kinetic=self.current[0], spring=self.current[1],
+                     run=normalise(self.strips.exact_sum(self.run)),
+                     rows=np.array(self.rows, float).reshape(-1, len(COLUMNS)))
         return state
 
     def restore(self, state: dict):
         """Continue the books of a checkpointed run: the restarted run's ledger is the one the
-        uninterrupted run would have kept."""
+        uninterrupted run would have kept (the running sums go to rank 0, integers: the
+        same totals however they are split)."""
         for k in self._SCALARS:
             setattr(self, k, int(state[k]) if k in ("last_step", "stride") else float(state[k]))
-        self.prev = (float(state["prev_wall"]), float(state["prev_dash"]))
+        self.base_power = tuple(float(x) for x in state["base_power"])
         self.current = (float(state["kinetic"]), float(state["spring"]))
+        run = np.asarray(state["run"], np.int64)
+        self.run = run.copy() if self.strips.rank == 0 else np.zeros_like(run)
         self.rows = [tuple(r) for r in np.asarray(state["rows"], float).reshape(-1, len(COLUMNS))]
 
     # ---- results

@@ -385,19 +385,24 @@ class Strips:
         self.comm.Allreduce(buf, out, op=MPI.MAX)
         return out
 
-    def step_reduction(self, sums, maxes, exact):
-        """The per-step guard's one collective: float sums, maxes, and the integer bins of the
-        energy ledger's exact accumulator (summed as integers: the same bits on any number of
-        ranks). An Allgather of the three short buffers, reduced here in rank order. One rank:
-        the buffers themselves (the caller owns them)."""
+    def guard_reduction(self, buf: np.ndarray, n_sum: int) -> np.ndarray:
+        """The per-step guard's one collective: buf[:n_sum] summed over the ranks (in rank
+        order: the same bits on every rank), buf[n_sum:] maxed. An Allgather of one short
+        buffer. One rank: the buffer itself (the caller owns it)."""
         if self.size == 1:
-            return sums, maxes, exact
-        ns, nm = len(sums), len(maxes)
-        mine = np.concatenate([sums, maxes, exact.ravel().view(np.float64)])  # int64 bits ride as doubles
-        every = np.empty((self.size, len(mine)))
-        self.comm.Allgather(mine, every)
-        total = every[:, ns + nm:].copy().view(np.int64).sum(axis=0).reshape(exact.shape)
-        return every[:, :ns].sum(axis=0), every[:, ns:ns + nm].max(axis=0), total
+            return buf
+        every = np.empty((self.size, len(buf)))
+        self.comm.Allgather(buf, every)
+        return np.concatenate([every[:, :n_sum].sum(axis=0), every[:, n_sum:].max(axis=0)])
+
+    def exact_sum(self, bins: np.ndarray) -> np.ndarray:
+        """Integer bins (the energy ledger's exact sums) summed over the ranks: integer
+        addition is exact, so any reduction order gives the same bits. One rank: a copy."""
+        if self.size == 1:
+            return bins.copy()
+        out = np.empty_like(bins)
+        self.comm.Allreduce(bins, out, op=MPI.SUM)
+        return out
 
     def locate(self, value: float) -> tuple[float, int]:
         """The smallest of the ranks' values and the rank that holds it (inf: none)."""

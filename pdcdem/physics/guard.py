@@ -1,35 +1,36 @@
-"""The per-step guard's reduction buffers, its non-finite check and the kinetic energy.
+"""The per-step guard's buffer and its non-finite check.
 
-The guard (Simulation._guard) reduces, in one collective each step, a sum (the contact
-kernels' stats slots), a max (the flags it stops on) and the energy ledger's exact
-accumulator (physics/ledger.py). The non-finite check is one sum of the grains' state and
-forces, finite only if every component is, taken inside the velocity Verlet correction's
-pass; the exact kinetic energy (~3 ns a grain) only on the steps the ledger reads it. A
-separate pass over the grains for either cost 7% of a 57k-grain DEM step.
+The guard (Simulation._guard) reduces, in one collective each step on more than one rank,
+a sum (the contact kernels' stats slots) and a max (the flags it stops on, and the largest
+displacement since the list build that the next drift will give, for the rebuild test). The
+non-finite check is one sum of the grains' state and forces, finite only if every component
+is, taken inside the velocity Verlet correction's pass: a separate pass over the grains cost
+7% of a 57k-grain DEM step. The energy ledger keeps its own sums (physics/ledger.py: fold).
 """
 from numba import njit
 
-from .dem import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_POINTS, ST_OVERFLOW
-from .ledger import EN_KINETIC, exact_add
+from .dem import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_POINTS, ST_OVERFLOW, STATS_SIZE
 
-# to_max: the flags, and the squared displacement since the list build after the next drift
-GF_OVERLAP, GF_OVERFLOW, GF_NONFINITE, GF_MAX_POINTS, GF_LOST_CENTRE, GF_STOP, GF_MOVED = range(7)
-GUARD_FLAGS = 7
+# the flags (maxed over ranks): the squared displacement since the list build after the next
+# drift, and whether any flag calls for the guard's attention (GF_ALARM)
+GF_OVERLAP, GF_OVERFLOW, GF_NONFINITE, GF_MAX_POINTS, GF_LOST_CENTRE, GF_STOP, GF_MOVED, GF_ALARM = range(8)
+GUARD_FLAGS = 8
 
 
 @njit(cache=True)
-def grain_sums(n, pos, vel, spin, force, torque, mass, pos_ref, kick, dt):
-    """(sum of every position, velocity, spin, force and torque component of the owned
-    grains, largest squared displacement from pos_ref after the next step's drift). The sum
-    is finite only if all are (the non-finite check); the displacement decides the next
-    step's list rebuild, so that test rides on this step's reduction. integrate.kick_correct
-    takes both in its pass, so a velocity Verlet step needs no pass of its own."""
+def guard_pass(n, pos, vel, spin, force, torque, mass, pos_ref, kick, dt, stats, stop, limit, warned, buf):
+    """The guard's pass over the owned grains, filling its buffer (fill_buffer): the sum of
+    every position, velocity, spin, force and torque component, finite only if all are (the
+    non-finite check), and the largest squared displacement from pos_ref after the next
+    step's kick and drift (its rebuild test rides on this step's reduction). Returns (alarm,
+    displacement). integrate.kick_correct takes the same sums in its pass, so a velocity
+    Verlet step needs no pass of its own."""
     total = 0.0
     moved = 0.0
     for a in range(n):
         total += state_sum(a, pos, vel, spin, force, torque)
         moved = max(moved, next_displacement2(a, pos, vel, force, mass, pos_ref, kick, dt))
-    return total, moved
+    return fill_buffer(stats, total, moved, stop, limit, warned, buf), moved
 
 
 @njit(inline="always")
@@ -47,24 +48,24 @@ def state_sum(a, pos, vel, spin, force, torque):
     return pos[a, 0] + pos[a, 1] + vel[a, 0] + vel[a, 1] + spin[a] + force[a, 0] + force[a, 1] + torque[a]
 
 
-@njit(cache=True)
-def kinetic_energy(n, vel, spin, mass, inertia, energy):
-    """The owned grains' kinetic energy into the ledger accumulator (exact: physics/ledger.py),
-    on the steps the ledger reads it."""
-    for a in range(n):
-        exact_add(energy, EN_KINETIC, 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1])
-                                            + inertia[a] * spin[a] * spin[a]))
-
-
-@njit(cache=True)
-def guard_buffers(stats, total, moved, stop, to_sum, to_max):
-    """to_sum = stats; to_max = the GF_* flags (total, moved: grain_sums; stop: this rank's request)."""
-    for k in range(stats.shape[0]):
-        to_sum[k] = stats[k]
-    to_max[GF_OVERLAP] = stats[ST_MAX_OVERLAP]
-    to_max[GF_OVERFLOW] = stats[ST_OVERFLOW]
-    to_max[GF_NONFINITE] = 0.0 if (total - total) == 0.0 else 1.0  # NaN or inf
-    to_max[GF_MAX_POINTS] = stats[ST_MAX_POINTS]
-    to_max[GF_LOST_CENTRE] = stats[ST_LOST_CENTRE]
-    to_max[GF_STOP] = stop
-    to_max[GF_MOVED] = moved
+@njit(inline="always")
+def fill_buffer(stats, total, moved, stop, limit, warned, buf):
+    """buf = [stats (summed over ranks), the GF_* flags (maxed)] (total, moved: guard_pass;
+    stop: this rank's request; limit: guards.max_overlap_fraction; warned: the lost-centre
+    warning was given). Returns 1 if a flag calls for the guard's attention on this rank.
+    Inside the step's last pass: a kernel call of its own was half the guard's cost at 357
+    grains."""
+    for k in range(STATS_SIZE):
+        buf[k] = stats[k]
+    flags = buf[STATS_SIZE:]
+    flags[GF_OVERLAP] = stats[ST_MAX_OVERLAP]
+    flags[GF_OVERFLOW] = stats[ST_OVERFLOW]
+    flags[GF_NONFINITE] = 0.0 if (total - total) == 0.0 else 1.0  # NaN or inf
+    flags[GF_MAX_POINTS] = stats[ST_MAX_POINTS]
+    flags[GF_LOST_CENTRE] = stats[ST_LOST_CENTRE]
+    flags[GF_STOP] = stop
+    flags[GF_MOVED] = moved
+    alarm = (flags[GF_NONFINITE] > 0.0 or flags[GF_OVERFLOW] > 0.0 or flags[GF_OVERLAP] > limit or stop > 0.0
+             or (flags[GF_LOST_CENTRE] > 0.0 and not warned))
+    flags[GF_ALARM] = 1.0 if alarm else 0.0
+    return 1 if alarm else 0

@@ -8,7 +8,7 @@ added twice), so they give the same bits with a third of the memory traffic and 
 """
 from numba import njit
 
-from .guard import next_displacement2, state_sum
+from .guard import fill_buffer, next_displacement2, state_sum
 
 
 @njit(cache=True)
@@ -42,10 +42,11 @@ def kick_drift(n, pos, angle, vel, spin, force, torque, mass, inertia, dt):
 
 
 @njit(cache=True)
-def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inertia, h, pos, pos_ref, dt):
-    """Replace a predicted kick made with the old forces by one with the new forces; returns
-    the guard's sums of the final state (physics/guard.py: grain_sums): the non-finite check
-    and the squared displacement the next step's drift will give, from its own operations."""
+def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inertia, h, pos, pos_ref, dt,
+                 stats, stop, limit, warned, buf):
+    """Replace a predicted kick made with the old forces by one with the new forces, and take
+    the guard's sums of the final state in the same pass (physics/guard.py: guard_pass, whose
+    arguments and result it shares)."""
     total = 0.0
     moved = 0.0
     for a in range(n):
@@ -54,4 +55,4 @@ def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inert
         spin[a] += h * (torque[a] - torque_old[a]) / inertia[a]
         total += state_sum(a, pos, vel, spin, force, torque)
         moved = max(moved, next_displacement2(a, pos, vel, force, mass, pos_ref, h, dt))
-    return total, moved
+    return fill_buffer(stats, total, moved, stop, limit, warned, buf), moved

@@ -7,20 +7,26 @@ as 32-bit pieces to int64 bins of fixed binary weight 2^(32 b + E_LOW). Integer 
 is exact and associative, so the bins, their sum over ranks (an integer reduction) and the
 double read back from them are the same bits however the terms were split and ordered.
 A bin takes 2^31 additions before it can overflow: far more than the terms of one step.
+The books add each step's bins to running sums on each rank (`fold`, normalised each time,
+so they never overflow) and reduce over the ranks only at the rows they keep.
 """
 import math
 
 import numpy as np
 from numba import njit
 
-# rows of the accumulator: the contact kernels' terms (spring energy [J] and normal dashpot
-# power [W] now; energy the tangential forces took this step [J] in sticking contacts and in
-# sliding ones, and minus the negative part of the latter; tangential spring energy lost with
-# contacts that ended [J]), then the guard's grain sum (kinetic energy [J]) and the power of
-# the walls on the grains [W] (analysis/energy.py uses them)
+# rows of the accumulator. A step's terms, from the contact kernels: spring energy [J] and
+# normal dashpot power [W] now; energy the tangential forces took this step [J] in sticking
+# contacts and in sliding ones, and minus the negative part of the latter; tangential spring
+# energy lost with contacts that ended [J]; the power of each wall on the grains [W] (bottom,
+# top). The kinetic energy [J] is summed when the books read it. EN_WALL_IN only in the
+# running sums of `fold`: the sum over steps of |wall power|, wall by wall.
 EN_SPRING, EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, \
-    EN_KINETIC, EN_WALL_POWER = range(8)
-ENERGY_TERMS = 8
+    EN_KINETIC, EN_WALL_POWER, EN_WALL_POWER_TOP, EN_WALL_IN = range(10)
+ENERGY_TERMS = 10
+# the rows the books integrate over steps (analysis/energy.py)
+SUMMED = (EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, EN_WALL_POWER,
+          EN_WALL_POWER_TOP)
 
 E_LOW = -1152            # weight of bin 0: below the smallest subnormal, 2^-1074 = 2^(-1127 + 53)
 BINS = 70                # up to 2^(32 * 70 - 1152) = 2^1088, above the largest double
@@ -68,23 +74,67 @@ def _normalise(acc, row):
 
 
 @njit(cache=True)
-def read_back(acc, out):
-    """out[row] = the double nearest the value of acc[row], which depends on the bins'
-    values only (acc is normalised in place; a negative value is read as minus its
-    magnitude, so no bin weight beyond the value's own enters the sum)."""
+def normalise(acc):
+    """Every row in its one normal form (bins below the top in [0, 2^32)): the same bins for
+    the same values, however they were summed (what a checkpoint stores)."""
     for row in range(acc.shape[0]):
         _normalise(acc, row)
-        sign = 1.0
-        if acc[row, acc.shape[1] - 1] < 0:
-            sign = -1.0
-            for b in range(acc.shape[1]):
-                acc[row, b] = -acc[row, b]
-            _normalise(acc, row)
-        total = 0.0
-        for b in range(acc.shape[1] - 1, -1, -1):  # the largest weights first
-            if acc[row, b] != 0:
-                total += math.ldexp(float(acc[row, b]), 32 * b + E_LOW)
-        out[row] = sign * total
+    return acc
+
+
+@njit(cache=True)
+def read_back(acc, out):
+    """out[row] = the double nearest the value of acc[row], which depends on the bins'
+    values only (a negative value is read as minus its magnitude, so no bin weight beyond
+    the value's own enters the sum; the rows are normalised in place, values unchanged)."""
+    for row in range(acc.shape[0]):
+        out[row] = _value(acc, row)
+
+
+@njit(cache=True)
+def fold(step, run):
+    """run += step for the SUMMED rows, and run[EN_WALL_IN] += |wall power| of each wall this
+    step (exact: a wall's contacts are all on one rank, the strip at that wall, so its power
+    read back here has the same bits on any number of ranks). The run's rows are normalised
+    after each add, so they hold any number of steps."""
+    for row in SUMMED:
+        for b in range(step.shape[1]):
+            run[row, b] += step[row, b]
+        _normalise(run, row)
+    for row in (EN_WALL_POWER, EN_WALL_POWER_TOP):
+        power = _value(step, row)
+        if power != 0.0:
+            exact_add(run, EN_WALL_IN, abs(power))
+    _normalise(run, EN_WALL_IN)
+
+
+@njit(inline="always")
+def _value(acc, row):
+    """The double nearest acc[row] (normalises the row in place, its value unchanged)."""
+    _normalise(acc, row)
+    sign = 1.0
+    top = acc.shape[1] - 1
+    if acc[row, top] < 0:
+        sign = -1.0
+        for b in range(acc.shape[1]):
+            acc[row, b] = -acc[row, b]
+        _normalise(acc, row)
+    total = 0.0
+    for b in range(top, -1, -1):  # the largest weights first
+        if acc[row, b] != 0:
+            total += math.ldexp(float(acc[row, b]), 32 * b + E_LOW)
+    if sign < 0.0:  # back to the signed value, so a row can be read again
+        for b in range(acc.shape[1]):
+            acc[row, b] = -acc[row, b]
+    return sign * total
+
+
+@njit(cache=True)
+def kinetic_energy(n, vel, spin, mass, inertia, acc):
+    """The grains' kinetic energy (translation and spin) into acc[EN_KINETIC], exactly."""
+    for a in range(n):
+        exact_add(acc, EN_KINETIC, 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1])
+                                          + inertia[a] * spin[a] * spin[a]))
 
 
 @njit(inline="always")

@@ -64,7 +64,7 @@ def dem_wall_forces(near, pos, vel, spin, radius, mass, gid, walls, law, dt_hist
             torque[a] += lever * ft
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
-            exact_add(energy, EN_WALL_POWER, fx * u_w)  # the wall's power on the grain
+            exact_add(energy, EN_WALL_POWER + w, fx * u_w)  # wall w's power on the grain (its own row)
             stats[ST_CONTACTS] += 1
             note_overlap(stats, overlap, radius[a], gid[a])
 
@@ -140,7 +140,7 @@ def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             note_energy(energy, 1.0, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
-            exact_add(energy, EN_WALL_POWER, fx * u_w)  # the wall's power on the grain
+            exact_add(energy, EN_WALL_POWER + w, fx * u_w)  # wall w's power on the grain (its own row)
             contact_points[a] += n_contact
             stats[ST_CONTACTS] += 1
             stats[ST_POINTS] += n_contact

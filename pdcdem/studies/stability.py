@@ -35,7 +35,6 @@ from pathlib import Path
 import numpy as np
 
 from .. import timestep
-from ..physics.ledger import EN_KINETIC
 from ..timestep import bisect_dt, linear_limit
 from .accuracy import ROOT, header
 
@@ -165,19 +164,16 @@ GROWTH = 100.0  # kinetic-energy growth that counts as a blow-up (a stable run s
 
 
 class PeakKinetic:
-    """Recorder: the largest kinetic energy seen at any step (the guard's reduced sum)."""
+    """Recorder: the largest kinetic energy seen at any step (summed exactly, collectively)."""
 
     def __init__(self):
         self.peak = 0.0
 
-    def wants_kinetic(self, step):  # every step: the guard then sums it for this recorder too
-        return True
-
     def start(self, sim):
-        self.peak = float(sim.energy[EN_KINETIC])
+        self.peak = sim.kinetic_energy()
 
     def after_step(self, sim):
-        self.peak = max(self.peak, float(sim.energy[EN_KINETIC]))
+        self.peak = max(self.peak, sim.kinetic_energy())
 
     def finish(self, sim):
         pass
@@ -494,10 +490,12 @@ def _seam_case(where: str):
 
 # ------------------------------------------------------------------ guard cost
 def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> dict:
-    """Median step time with the guard and with a stub that only reduces the statistics (what
-    the progress line needs without any check), in interleaved rounds on the same run."""
+    """Median step time with the guard and with a stub that only reduces the statistics and
+    the rebuild test's displacement (what a step needs without any check), in interleaved
+    rounds on the same run."""
     from mpi4py import MPI
 
+    from ..physics.dem import STATS_SIZE
     from ..simulation import Simulation
     comm = comm or MPI.COMM_SELF
     method = "dcdem" if "dcdem" in name else "dem"
@@ -508,7 +506,16 @@ def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> d
     real = sim._guard
 
     def stub():
-        sim.stats = sim.strips.sum(sim._stats_local)
+        """What a step needs without the checks: the statistics and the rebuild test's
+        displacement, in the same one reduction."""
+        checked, sim._checked = sim._checked, None
+        moved = checked[1] if checked is not None else None
+        if sim.strips.size > 1:
+            buf = sim.strips.guard_reduction(np.append(sim._stats_local, moved or 0.0), STATS_SIZE)
+            sim.stats, moved = buf[:STATS_SIZE], buf[-1] if moved is not None else None
+        else:
+            sim.stats = sim._stats_local
+        sim._moved_next = math.sqrt(moved) if moved is not None else None
 
     times = {"guard": [], "stub": [], "no_ledger": []}
     guard_own = []
