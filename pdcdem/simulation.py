@@ -32,7 +32,7 @@ from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
 from .scene import Scene, SceneError
-from .state import Assembled, Grains
+from .state import Assembled, Grains, resized
 
 # Test hook only: "RANK:STEP:nan|raise" makes one rank go bad at one step (a grain's velocity
 # becomes NaN, or an exception), because no scene input fails on a single rank; the failure
@@ -395,13 +395,16 @@ class Simulation:
         self._checked = None  # the guard's (alarm, displacement), if the step's last pass takes them
 
     def _fresh_history(self, n_own):
-        """Empty spring lists for this step: last step's old lists, cleared, when their shape
-        fits (clearing the slots in use is far cheaper than new n x slots arrays each step)."""
+        """Empty spring lists for this step: last step's old lists, cleared (clearing the slots
+        in use is far cheaper than new n x slots arrays each step)."""
         spare, self._spare_history = getattr(self, "_spare_history", None), None
-        if spare is not None and spare[1].shape == (n_own, self.slots):
-            history.clear(*spare)
-            return spare
-        return history.empty(n_own, self.slots)
+        if spare is None:
+            return history.empty(n_own, self.slots)
+        # after a migration the count changed: the spare lists resized in their own memory
+        # where it holds them, new rows empty (history.empty's values)
+        spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
+        history.clear(*spare)
+        return spare
 
     def _point_buffers(self, n_own):
         """Per-point forces are kept only for scenes that record them (impact diagnostics)."""

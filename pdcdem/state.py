@@ -32,6 +32,24 @@ OWNED = {
 HALO = ("gid", "pos", "vel", "angle", "spin", "radius", "mass", "points")
 
 
+def resized(a: np.ndarray, n: int, fill=0) -> np.ndarray:
+    """`a` with n rows: a prefix view of a's own memory when that holds n rows (so a shrink
+    then a regrowth move nothing), else a new array with 5% room to grow. Rows beyond a's
+    old length are set to `fill`."""
+    old = len(a)
+    if n <= old:
+        return a[:n]
+    base = a.base
+    if (base is not None and base.ndim == a.ndim and base.shape[1:] == a.shape[1:] and base.dtype == a.dtype
+            and base.flags.c_contiguous and base.ctypes.data == a.ctypes.data and len(base) >= n):
+        out = base[:n]
+    else:
+        out = np.empty((n + n // 20 + 16,) + a.shape[1:], a.dtype)[:n]
+        out[:old] = a
+    out[old:] = fill
+    return out
+
+
 def _shape(spec, n_points, slots):
     return tuple(n_points if s == "P" else slots if s == "K" else s for s in spec)
 
@@ -56,21 +74,29 @@ class _Rows:
     def take(self, index) -> "_Rows":
         return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS})
 
-    def kept_with(self, index, arrivals: "_Rows", skip=()) -> "_Rows":
-        """The rows at index followed by `arrivals`, each field gathered straight into its new
-        array (one pass: taking then concatenating copied every history slot twice); fields in
-        `skip` are left zero (unread pages)."""
-        n_keep = len(index)
-        arrays = {}
+    def replaced(self, leave, arrivals: "_Rows", skip=()) -> "_Rows":
+        """These rows with the rows `leave` (ascending) gone and `arrivals` added, in place:
+        arrivals, then the last rows, fill the holes, and the rest of the arrivals go at the
+        end, so only the rows that leave, arrive or fill a hole move (gathering every field
+        of every grain at each list build was most of a 2-rank DCDEM step's halo part). Row
+        order is free: the kernels sum forces in global-id order. Fields in `skip` are only
+        resized (placed anew by the kernels)."""
+        n, m = len(self), len(arrivals)
+        n_new = n - len(leave) + m
+        holes = leave[leave < n_new]
+        tail = np.setdiff1d(np.arange(n_new, n), leave, assume_unique=True)  # kept rows past the new end
+        n_in = min(m, len(holes))  # arrivals that fill holes; the tail fills the others
         for f in self.FIELDS:
-            if f in skip:
-                continue
             a = getattr(self, f)
-            out = np.empty((n_keep + len(arrivals),) + a.shape[1:], a.dtype)
-            np.take(a, index, axis=0, out=out[:n_keep])
-            out[n_keep:] = getattr(arrivals, f)
-            arrays[f] = out
-        return self._like(n_keep + len(arrivals), **arrays)
+            if f not in skip:
+                new = getattr(arrivals, f)
+                a[holes[:n_in]] = new[:n_in]
+                a[holes[n_in:]] = a[tail]
+            a = resized(a, n_new)
+            if f not in skip:
+                a[n:] = new[n_in:]
+            setattr(self, f, a)
+        return self
 
     # one float64 row per grain, for buffer-based MPI messages
     def width(self) -> int:

@@ -242,3 +242,41 @@ def test_failure_on_one_rank_ends_all_ranks(tmp_path, case):
     else:
         assert "overlaps by" in err and "guards.max_overlap_fraction" in err, err
         assert "(rank " in err.split("overlaps by")[0], err
+
+
+@pytest.mark.parametrize("n_leave, n_arrive", [(0, 0), (5, 0), (0, 7), (6, 6), (9, 3), (3, 9), (40, 40)])
+def test_migration_in_place_keeps_every_row_and_moves_few(n_leave, n_arrive):
+    """Grains.replaced: the kept rows and the arrivals, each with all its fields, whatever the
+    counts (shrinking, growing, the same); growing again after a shrink reuses the memory."""
+    rng = np.random.default_rng(n_leave * 100 + n_arrive)
+    n, slots = 40, 4
+
+    def rows(gid):
+        k = len(gid)
+        g = Grains.create(rng.random((k, 2)), rng.random((k, 2)), rng.random(k) + 1, rng.random(k) + 1,
+                          rng.random(k) + 1, gid=gid, n_points=3, slots=slots)
+        g.h_n[:] = rng.integers(0, slots + 1, k)
+        g.h_partner[:] = rng.integers(0, 99, (k, slots))
+        g.h_xi[:] = rng.random((k, slots))
+        g.force[:] = rng.random((k, 2))
+        return g
+
+    g = rows(np.arange(n))
+    before = {f: dict(zip(g.gid, getattr(g, f).copy())) for f in g.FIELDS if f != "points"}
+    arrivals = rows(np.arange(n, n + n_arrive))
+    leave = np.sort(rng.choice(n, n_leave, replace=False))
+    h_xi = g.h_xi
+    out = g.replaced(leave, arrivals, skip=("points",))
+    kept = np.setdiff1d(np.arange(n), leave)
+    assert sorted(out.gid) == sorted(np.r_[kept, np.arange(n, n + n_arrive)])
+    assert out.points.shape == (len(out), 3, 2)
+    for f, values in before.items():
+        a = getattr(out, f)
+        for row, gid in enumerate(out.gid):
+            want = values[gid] if gid < n else getattr(arrivals, f)[gid - n]
+            assert np.array_equal(a[row], want), (f, gid)
+    if n_arrive <= n_leave:  # nothing grew: the same memory, only holes written
+        assert np.shares_memory(out.h_xi, h_xi)
+    shrunk = out.replaced(np.arange(len(out) - 5, len(out)), rows(np.zeros(0, np.int64)))
+    grown = shrunk.replaced(np.zeros(0, np.int64), rows(np.arange(200, 205)))
+    assert np.shares_memory(grown.h_xi, shrunk.h_xi) and len(grown) == len(out)

@@ -204,9 +204,10 @@ class Strips:
             recv = self._migrate_to_neighbours(g, dest, leave)
         self.counters["migrated"] += len(leave)
         if len(leave) or len(recv):
-            # surface points are not copied: migration happens at a list build, after which the
-            # force kernels place them anew (copying them was ~140 MB a build at 57k, Np = 300)
-            g = g.kept_with(np.flatnonzero(dest == self.rank), g.unpack(recv), skip=_PLACED)
+            # in place, moving only the rows that leave, arrive or fill a hole; surface points are
+            # not copied: migration happens at a list build, after which the force kernels place
+            # them anew (copying them was ~140 MB a build at 57k, Np = 300)
+            g = g.replaced(leave, g.unpack(recv), skip=_PLACED)
         self.migrate_seconds += MPI.Wtime() - t0
         return g
 
