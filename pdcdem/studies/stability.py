@@ -12,7 +12,8 @@
   with the pair limit 2/omega_0 of SPEC 4 and with the code's refusal threshold.
 - Extreme cases: each must end physical or with a named refusal, never NaN or a hang.
 - Guard cost: step time with the guards against the same run whose guard only reduces the
-  statistics the progress line needs (median of interleaved repeats; 1 and 2 ranks).
+  statistics the progress line needs and the rebuild test's displacement (median of
+  interleaved repeats; 1 and 2 ranks).
 Runs are in this process on one rank, except the 2-rank cases (strip edge, seams, guard
 cost), which are launched with the MPI launcher as `python -m pdcdem.studies.stability
 --worker ...` and compared with the 1-rank run bit for bit.
@@ -666,8 +667,11 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
              "|J_1 + J_2| / |J_2| over the run (0 for DEM: Newton's third law to the bit); KE after/before above 1 "
              "means the run created energy. No case gave NaN or hung.\n\n")
     t.append("## Guard cost\n\nThe guard (per step, collective: non-finite state, overlap beyond "
-             "`guards.max_overlap_fraction`, history overflow, stop requests; it also carries the energy ledger's "
-             "sums) against a stub that only sums the contact statistics. Median of interleaved rounds.\n\n"
+             "`guards.max_overlap_fraction`, history overflow, stop requests; its checks are taken in the step's "
+             "last pass over the grains, and on 2 ranks one reduction carries them with the statistics and the "
+             "rebuild test's displacement) against a stub that only reduces the statistics and the displacement "
+             "(what a step needs without checks). The energy ledger keeps its own running sums and reduces them "
+             "at its rows only. Median of interleaved rounds.\n\n"
              "| case | ranks | step with guard [us] | step with stub [us] | guard call [us] | guard overhead | "
              "step without ledger [us] | ledger overhead |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n")
     for g in res["guard"]:
@@ -678,8 +682,8 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
                      f"{g['guard_call'] * 1e6:.1f} | {g['overhead'] * 100:+.1f}% | {g['step_no_ledger'] * 1e6:.1f} | "
                      f"{g['ledger_overhead'] * 100:+.1f}% |\n")
     t.append("\n'guard call' is the time inside the guard itself (timers['guard']), which bounds its cost from above "
-             "(it includes the reduction the stub also does). The overhead column is the difference of two noisy "
-             "medians on a shared machine.\n")
+             "(it includes the reduction the stub also does, and on 2 ranks the wait for the other rank). The "
+             "overhead column is the difference of two noisy medians.\n")
     (out / "README.md").write_text("".join(t))
     (out / "results.json").write_text(json.dumps(res, indent=1, default=float))
 
