@@ -93,10 +93,11 @@ def _grains(pos, vel, n_points=8):
     return g
 
 
-def test_seam_fold_shifts_position_velocity_and_points():
+def test_seam_fold_shifts_position_and_velocity():
+    """(Surface points are not state: the force kernels place them from position and angle
+    after the build that folds.)"""
     s = Strips(MPI.COMM_SELF, LE, 0.05)
     g = _grains([[0.7, 1.01], [0.3, -0.02], [1.002, 0.5]], [[0.1, 0.2], [0.0, -0.1], [0.3, 0.0]])
-    offsets = g.points - g.pos[:, None, :]
     t = 0.15  # dX = 0.3, U = 2
     s.apply_box(g, t)
     # the first grain left at the top: one cell down, x - dX, vx - U
@@ -107,7 +108,6 @@ def test_seam_fold_shifts_position_velocity_and_points():
     assert g.vel[1] == pytest.approx([2.0, -0.1])
     # the third crossed the x seam only
     assert g.pos[2] == pytest.approx([0.002, 0.5])
-    assert np.allclose(g.points - g.pos[:, None, :], offsets)  # points followed their grains
     assert s.counters["le_folds"] == 2 and s.counters["x_folds"] == 1
     assert s.le_momentum == pytest.approx(1.5 * (-2.0) + 1.5 * 2.0)
 
@@ -128,7 +128,6 @@ def test_seam_fold_wraps_x_after_the_shift():
     g = _grains([[0.9, -0.001]], [[0.0, 0.0]])
     s.apply_box(g, 0.15)  # 0.9 + 0.3 = 1.2 -> 0.2
     assert g.pos[0] == pytest.approx([0.2, 0.999])
-    assert np.all((g.points[0, :, 0] > 0.17) & (g.points[0, :, 0] < 0.23))
 
 
 def _halo(s, g, t_build, t):

@@ -120,8 +120,8 @@ class Strips:
         return np.clip(np.searchsorted(self.edges, y, side="right") - 1, 0, self.size - 1)
 
     def apply_box(self, g: Grains, t: float):
-        """Fold grains that left the cell back in: x periodic wrap, Lees-Edwards y seam."""
-        old = g.pos.copy()
+        """Fold grains that left the cell back in: x periodic wrap, Lees-Edwards y seam (at a
+        list build; the force kernels then place the surface points from the new positions)."""
         up, down, wrapped = self._fold(g.pos, g.vel, t)
         for sign, mask in ((-1.0, up), (1.0, down)):
             n = int(np.count_nonzero(mask))
@@ -129,9 +129,6 @@ class Strips:
                 self.counters["le_folds"] += n
                 self.le_momentum += sign * self.box.le_velocity * float(g.mass[mask].sum())
         self.counters["x_folds"] += int(np.count_nonzero(wrapped))
-        moved = np.flatnonzero(up | down | wrapped)
-        if g.n_points and len(moved):
-            g.points[moved] += (g.pos[moved] - old[moved])[:, None, :]
 
     def folded(self, pos: np.ndarray, vel: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Copies of pos and vel folded into the cell as `apply_box` folds the grains (for
