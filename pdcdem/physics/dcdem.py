@@ -42,6 +42,70 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
     return 0.5 * (own + partner)
 
 
+# A partner closer than the reach by less than this fraction of reach^2 is decided by the
+# arc of B facing point i (partners_on_arc), as the candidate search always did: the window
+# search then finds the same partners in the same order to the last bit.
+EDGE = 1.0 - 1e-3
+
+
+@njit(inline="always")
+def partner_window(d, ex, ey, r_a, r_b, angle_b, reach, n_p):
+    """Index range (mod Np) of the points of B that can lie within reach of a point of A: the
+    arc of B within R_A + reach of A's centre (e = A's centre - B's), one point wider each
+    side for round-off. Empty (lo > hi) where the per-point arcs must decide: the window
+    would wrap, or reach >= R_B, where a per-point arc can cover the whole circle and its
+    points then run from index 0."""
+    psb = half_arc(r_b, d, r_a + reach)
+    if psb < 0.0 or reach >= r_b or n_p < 7:
+        return 0, -1
+    lo, hi = arc_range(math.atan2(ey, ex), psb, angle_b, n_p)
+    if hi - lo + 3 >= n_p:
+        return 0, -1
+    return lo - 1, hi + 1
+
+
+@njit(inline="always")
+def partners_in_window(points, rix, riy, b, lo, hi, reach, out):
+    """Points j of B within reach of r_A^i, in index order from lo, into out; returns their
+    count, or -1 when the window is empty or a point is within round-off of the reach.
+
+    Replaces the per-point arc (an atan2 and an acos per point i): within reach < R_B the
+    partners are consecutive points, so any range holding them all gives them in the order
+    that arc did."""
+    if hi < lo:
+        return -1
+    n_p = points.shape[1]
+    j = lo % n_p
+    m = 0
+    for _ in range(hi - lo + 1):
+        dist2 = (rix - points[b, j, 0]) ** 2 + (riy - points[b, j, 1]) ** 2
+        if dist2 < reach * reach:
+            if dist2 >= EDGE * (reach * reach):
+                return -1
+            out[m] = j
+            m += 1
+        j = j + 1 if j + 1 < n_p else 0
+    return m
+
+
+@njit(inline="always")
+def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out):
+    """Points j of B within reach of r_A^i from the arc of B facing it; like partners_in_window."""
+    n_p = points.shape[1]
+    rho = math.sqrt((rix - xb) ** 2 + (riy - yb) ** 2)
+    psj = half_arc(r_b, rho, reach)
+    if psj < 0.0:
+        return 0
+    j_lo, j_hi = arc_range(math.atan2(riy - yb, rix - xb), psj, angle_b, n_p)
+    m = 0
+    for kj in range(j_lo, j_hi + 1):
+        j = kj % n_p
+        if (rix - points[b, j, 0]) ** 2 + (riy - points[b, j, 1]) ** 2 < reach * reach:
+            out[m] = j
+            m += 1
+    return m
+
+
 @njit(cache=True)
 def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed,
                       nbr_start, nbr_index, law, q, measure, candidate, dt_hist,
@@ -55,6 +119,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
     n_p = points.shape[1]
     record = point_force.shape[0] > 0
     # per-point scratch for the partners j of the current point i
+    buf_j = np.empty(n_p, np.int64)
     buf_dx = np.empty(n_p)
     buf_al = np.empty(n_p)
     buf_vn = np.empty(n_p)
@@ -65,7 +130,15 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
         for s in range(nbr_start[a], nbr_start[a + 1]):
             b = nbr_index[s]
             xb, yb = pos[b, 0], pos[b, 1]
-            d = math.sqrt((xb - xa) ** 2 + (yb - ya) ** 2)
+            d2 = (xb - xa) ** 2 + (yb - ya) ** 2
+            # Most listed pairs are near but apart. Points on circles a gap g apart have
+            # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain
+            # whose normal measures dx), so no point of a pair with g >= ds^2 / R_min touches:
+            # skip it before the square root and the placing of points (margin 2 over round-off).
+            gap_max = radius[a] + radius[b] + ds_a * ds_a / min(radius[a], radius[b])
+            if d2 >= gap_max * gap_max:
+                continue
+            d = math.sqrt(d2)
             overlap = radius[a] + radius[b] - d
             reach = ds_a
             if candidate == CANDIDATE_DS_PLUS_OVERLAP and overlap > 0.0:
@@ -79,6 +152,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             ensure_placed(pos, angle, radius, a, table_c, table_s, points, placed)
             ensure_placed(pos, angle, radius, b, table_c, table_s, points, placed)
             k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
+            w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
             c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
             sum_al = 0.0
             sum_fx = 0.0
@@ -92,12 +166,11 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             for k in range(k_lo, k_hi + 1):
                 i = k % n_p
                 rix, riy = points[a, i, 0], points[a, i, 1]
-                # partners: points of B within `reach` of r_A^i, again on an arc only
-                rho = math.sqrt((rix - xb) ** 2 + (riy - yb) ** 2)
-                psj = half_arc(radius[b], rho, reach)
-                if psj < 0.0:
+                n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j)
+                if n_j < 0:
+                    n_j = partners_on_arc(points, rix, riy, b, xb, yb, radius[b], angle[b], reach, buf_j)
+                if n_j == 0:
                     continue
-                j_lo, j_hi = arc_range(math.atan2(riy - yb, rix - xb), psj, angle[b], n_p)
                 nix, niy = chord_normal(points, a, i, xa, ya)
                 tix, tiy = -niy, nix
                 vix = vel[a, 0] - spin[a] * (riy - ya)
@@ -105,11 +178,9 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
                 m = 0
                 al_sum = 0.0
                 vt_sum = 0.0
-                for kj in range(j_lo, j_hi + 1):
-                    j = kj % n_p
+                for p in range(n_j):
+                    j = buf_j[p]
                     rjx, rjy = points[b, j, 0], points[b, j, 1]
-                    if (rix - rjx) ** 2 + (riy - rjy) ** 2 >= reach * reach:
-                        continue
                     njx, njy = chord_normal(points, b, j, xb, yb)
                     dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
                     if dx <= 0.0:
