@@ -25,7 +25,7 @@ from .ledger import note_energy
 from .history import recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
                   tangential_force)
-from .surface import arc_range, chord_normal, ensure_placed, half_arc
+from .surface import arc_range, chord_normal, half_arc, place_grain
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
 CANDIDATE_DS, CANDIDATE_DS_PLUS_OVERLAP = 0, 1
@@ -149,8 +149,12 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             psi = half_arc(radius[a], d, radius[b] + reach)
             if psi < 0.0:
                 continue
-            ensure_placed(pos, angle, radius, a, table_c, table_s, points, placed)
-            ensure_placed(pos, angle, radius, b, table_c, table_s, points, placed)
+            if not placed[a]:
+                place_grain(pos, angle, radius, a, table_c, table_s, points)
+                placed[a] = 1
+            if not placed[b]:
+                place_grain(pos, angle, radius, b, table_c, table_s, points)
+                placed[b] = 1
             k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
             w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
             c_n = damping_n(law, reduced_mass(mass[a], mass[b]))

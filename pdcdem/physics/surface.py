@@ -25,24 +25,19 @@ def point_table(n_p):
 @njit(inline="always")
 def place_grain(pos, angle, radius, a, ck, sk, points):
     """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np): the grain's rotation
-    applied to the table (angle addition), one cos/sin pair per grain instead of one per point."""
+    applied to the table (angle addition), one cos/sin pair per grain instead of one per point.
+
+    The force kernels place only the grains that meet a partner or a wall, once a step (their
+    `placed` flags): a separate pass over every grain's points, owned and halo, was a third of
+    a DCDEM step at 57k grains and does not scale on 2 ranks, which share the memory bus. They
+    test the flag themselves: behind the test in an inlined helper, numba kept reference
+    counting of the arrays on every call (8% of the pair kernel at Np = 90)."""
     c = radius[a] * math.cos(angle[a])
     s = radius[a] * math.sin(angle[a])
     x, y = pos[a, 0], pos[a, 1]
     for k in range(points.shape[1]):
         points[a, k, 0] = x + (c * ck[k] - s * sk[k])
         points[a, k, 1] = y + (s * ck[k] + c * sk[k])
-
-
-@njit(inline="always")
-def ensure_placed(pos, angle, radius, a, ck, sk, points, placed):
-    """Place grain a's points if this step has not yet (the force kernels place only the
-    grains that meet a partner or a wall: a separate pass over every grain's points, owned
-    and halo, was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which
-    share the memory bus)."""
-    if not placed[a]:
-        place_grain(pos, angle, radius, a, ck, sk, points)
-        placed[a] = 1
 
 
 @njit(cache=True)

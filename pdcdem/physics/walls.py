@@ -12,7 +12,7 @@ from .ledger import EN_WALL_POWER, exact_add, note_energy
 from .history import recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, sliding, tangential_force,
                   tangential_loss)
-from .surface import arc_range, chord_normal, ensure_placed
+from .surface import arc_range, place_grain
 
 
 @njit(cache=True)
@@ -74,7 +74,9 @@ def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             if lever >= radius[a]:
                 continue
             psi = math.acos(max(-1.0, lever / radius[a])) if lever > -radius[a] else math.pi
-            ensure_placed(pos, angle, radius, a, table_c, table_s, points, placed)
+            if not placed[a]:
+                place_grain(pos, angle, radius, a, table_c, table_s, points)
+                placed[a] = 1
             k_lo, k_hi = arc_range(-0.5 * math.pi * side, psi, angle[a], n_p)
             ny = -side
             tx = -ny
