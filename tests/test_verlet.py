@@ -97,7 +97,9 @@ def test_kept_lists_give_the_bits_of_rebuilding_every_step(name, method):
     every, _ = run_impact(name, scene__method=method, neighbours__skin=0.0)
     assert every.rebuilds == every.step_count + 1
     assert kept.rebuilds <= every.rebuilds / 20, kept.rebuilds
-    for f in STATE + (("points",) if method == "dcdem" else ()):
+    # not the surface points: the kernels place them from position and angle for the grains
+    # near enough to touch, and the others' hold whatever an earlier step (or build) left
+    for f in STATE:
         assert np.array_equal(getattr(kept.grains, f), getattr(every.grains, f)), f
 
 
