@@ -367,7 +367,7 @@ class Simulation:
                               energy)
             if len(self.walls):
                 from .physics.walls import dcdem_wall_forces
-                dcdem_wall_forces(n_own, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
+                dcdem_wall_forces(self.wall_near, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
                                   *self._point_table, placed, self.walls, self.law, self.q, dt_hist,
                                   g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                                   g.force, g.torque, self.contact_points, self.wall_force, stats, energy)

@@ -24,7 +24,9 @@ ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_CONTACTS, ST_POINTS, ST_LOST_CENTRE, ST_O
 @njit(inline="always")
 def note_overlap(stats, overlap, r_min, g):
     frac = overlap / r_min
-    if frac > stats[ST_MAX_OVERLAP]:
+    # ties (the two grains of a pair) go to the lower global id: the same grain named
+    # whatever the order of the rows
+    if frac > stats[ST_MAX_OVERLAP] or (frac == stats[ST_MAX_OVERLAP] and g < stats[ST_MAX_OVERLAP_GID]):
         stats[ST_MAX_OVERLAP] = frac
         stats[ST_MAX_OVERLAP_GID] = g
 

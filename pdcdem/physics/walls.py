@@ -70,14 +70,15 @@ def dem_wall_forces(near, pos, vel, spin, radius, mass, gid, walls, law, dt_hist
 
 
 @njit(cache=True)
-def dcdem_wall_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed, walls,
+def dcdem_wall_forces(near, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed, walls,
                       law, q, dt_hist,
                       h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                       force, torque, contact_points, wall_force, stats, energy):
     """Each surface point beyond a wall line is a contacting point with dx = its penetration,
-    the wall's normal and alpha = dx^q, aggregated like a grain pair."""
+    the wall's normal and alpha = dx^q, aggregated like a grain pair; for the owned grains
+    `near` a wall (ascending, wall_candidates)."""
     n_p = points.shape[1]
-    for a in range(n_own):
+    for a in near:
         xa, ya = pos[a, 0], pos[a, 1]
         ds_a = 2.0 * math.pi * radius[a] / n_p
         for w in range(walls.shape[0]):
