@@ -406,9 +406,10 @@ def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
                            f"| {r['rss_per_grain'] / 1024:.1f} KiB |")
     out += ["", "`neighbours`: building the Verlet lists and the arrays of owned and halo grains the kernels read, "
             "only at list builds (once every `steps/build` steps), averaged over all steps; `halo`: "
-            "refreshing the halo copies, the collective rebuild test and, at builds, folding "
-            "the grains into the cell, migration and the halo build; `guard` is the per-step collective check "
-            "(on 2 ranks it includes waiting for the other rank). "
+            "refreshing the halo copies (on 2 ranks with the wait for the other rank) and, at builds, folding "
+            "the grains into the cell, migration, the spatial sort (every 1000 steps) and the halo build; "
+            "`guard` is the per-step check (its sums are taken in the integration pass; on 2 ranks this column is "
+            "its one reduction, with the wait for the other rank). "
             "`other`: recorders (energy ledger), Python glue between the timed parts. `output per snapshot`: one "
             "H5MD frame of all grains (collective write, after the timed segments); at the scene's one snapshot per "
             "simulated second it is paid once every ~4250 steps. `RSS/grain`: peak resident memory growth of all "
@@ -469,8 +470,8 @@ def limits(results, lammps, find, lfind) -> list[str]:
     share = {k: v / step for k, v in d["timers"].items()}
     lines = [f"DEM at N = {n} on 1 rank: {step * 1e3:.2f} ms a step, of which the list builds "
              f"{share.get('neighbours', 0):.0%}, the contact kernels {share.get('contacts', 0):.0%}, integration "
-             f"{share.get('integrate', 0):.0%}, halo refresh, rebuild test and folding {share.get('halo', 0):.0%}, the "
-             f"collective guard {share.get('guard', 0):.0%}."]
+             f"{share.get('integrate', 0):.0%}, halo refresh and folding {share.get('halo', 0):.0%}, the "
+             f"guard {share.get('guard', 0):.0%}."]
     lm = lfind(n, 1)
     if lm:
         lines.append(f"LAMMPS takes {lm['median'] / lm['steps'] * 1e3:.2f} ms a step for the same grains. Both "
