@@ -25,7 +25,7 @@ from .ledger import note_energy
 from .history import recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
                   tangential_force)
-from .surface import arc_range, chord_normal, half_arc, place_grain
+from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
 CANDIDATE_DS, CANDIDATE_DS_PLUS_OVERLAP = 0, 1
@@ -149,14 +149,18 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             psi = half_arc(radius[a], d, radius[b] + reach)
             if psi < 0.0:
                 continue
-            if not placed[a]:
-                place_grain(pos, angle, radius, a, table_c, table_s, points)
-                placed[a] = 1
-            if not placed[b]:
-                place_grain(pos, angle, radius, b, table_c, table_s, points)
-                placed[b] = 1
             k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
             w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
+            # the points read: A's arc, B's window (the per-point arcs lie in it), and the
+            # neighbours either side for the chord normals; all of B without a window
+            if not placed[a]:
+                place_arc(pos, angle, radius, a, table_c, table_s, points, k_lo - 1, k_hi + 1)
+            if not placed[b]:
+                if w_hi >= w_lo:
+                    place_arc(pos, angle, radius, b, table_c, table_s, points, w_lo - 1, w_hi + 1)
+                else:
+                    place_grain(pos, angle, radius, b, table_c, table_s, points)
+                    placed[b] = 1
             c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
             sum_al = 0.0
             sum_fx = 0.0

@@ -2,8 +2,8 @@
 
 Points are equi-spaced, counter-clockwise, at angle + 2 pi k / Np, and move rigidly with
 their grain in this version; they are still real per-point data (the paper's next step is
-deformable grains): the force kernels read them, not the angle, placing a grain's points
-from its position and angle when a step first needs them.
+deformable grains): the force kernels read them, not the angle, placing the points they
+read from the grain's position and angle (place_arc).
 """
 import math
 
@@ -23,21 +23,35 @@ def point_table(n_p):
 
 
 @njit(inline="always")
-def place_grain(pos, angle, radius, a, ck, sk, points):
-    """points[a, k] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np): the grain's rotation
-    applied to the table (angle addition), one cos/sin pair per grain instead of one per point.
+def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
+    """points[a, k mod Np] = pos[a] + R_a (cos, sin)(angle_a + 2 pi k / Np) for k = lo..hi
+    (every point when that spans the circle): the grain's rotation applied to the table
+    (angle addition), one cos/sin pair per call instead of one per point.
 
-    The force kernels place only the grains that meet a partner or a wall, once a step (their
-    `placed` flags): a separate pass over every grain's points, owned and halo, was a third of
-    a DCDEM step at 57k grains and does not scale on 2 ranks, which share the memory bus. They
-    test the flag themselves: behind the test in an inlined helper, numba kept reference
-    counting of the arrays on every call (8% of the pair kernel at Np = 90)."""
+    The pair kernel places the arcs of a pair's grains that it reads (a grain's whole circle
+    is 7x the points a contact reads at Np = 90); the wall kernel places whole grains, once
+    a step (their `placed` flags). A separate pass over every grain's points, owned and halo,
+    was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which share the
+    memory bus. The kernels test the flags themselves: behind the test in an inlined helper,
+    numba kept reference counting of the arrays on every call (8% of the pair kernel)."""
+    n_p = points.shape[1]
+    count = min(hi - lo + 1, n_p)
+    lo = lo % n_p
     c = radius[a] * math.cos(angle[a])
     s = radius[a] * math.sin(angle[a])
     x, y = pos[a, 0], pos[a, 1]
-    for k in range(points.shape[1]):
+    for k in range(lo, min(lo + count, n_p)):  # then the part past index Np - 1, from 0
         points[a, k, 0] = x + (c * ck[k] - s * sk[k])
         points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+    for k in range(lo + count - n_p):
+        points[a, k, 0] = x + (c * ck[k] - s * sk[k])
+        points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+
+
+@njit(inline="always")
+def place_grain(pos, angle, radius, a, ck, sk, points):
+    """Every point of grain a (place_arc)."""
+    place_arc(pos, angle, radius, a, ck, sk, points, 0, points.shape[1] - 1)
 
 
 @njit(cache=True)
