@@ -42,19 +42,19 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
     return 0.5 * (own + partner)
 
 
-# A partner closer than the reach by less than this fraction of reach^2 is decided by the
-# arc of B facing point i (partners_on_arc), as the candidate search always did: the window
-# search then finds the same partners in the same order to the last bit.
+# A partner within round-off of the reach (dist^2 >= EDGE reach^2) might lie outside the arc
+# of B facing point i that the candidate search used: that arc then decides (partners_on_arc),
+# so the window search gives the search's partners, in its order, to the last bit.
 EDGE = 1.0 - 1e-3
 
 
 @njit(inline="always")
 def partner_window(d, ex, ey, r_a, r_b, angle_b, reach, n_p):
     """Index range (mod Np) of the points of B that can lie within reach of a point of A: the
-    arc of B within R_A + reach of A's centre (e = A's centre - B's), one point wider each
-    side for round-off. Empty (lo > hi) where the per-point arcs must decide: the window
-    would wrap, or reach >= R_B, where a per-point arc can cover the whole circle and its
-    points then run from index 0."""
+    arc of B within R_A + reach of A's centre (e = A's centre - B's; it holds the arc facing
+    each point of A), one point wider each side for round-off. Empty (lo > hi) where the
+    per-point arcs must decide: the window would wrap, or reach >= R_B, where such an arc can
+    span the whole circle and its points then run from index 0."""
     psb = half_arc(r_b, d, r_a + reach)
     if psb < 0.0 or reach >= r_b or n_p < 7:
         return 0, -1
@@ -69,9 +69,9 @@ def partners_in_window(points, rix, riy, b, lo, hi, reach, out):
     """Points j of B within reach of r_A^i, in index order from lo, into out; returns their
     count, or -1 when the window is empty or a point is within round-off of the reach.
 
-    Replaces the per-point arc (an atan2 and an acos per point i): within reach < R_B the
-    partners are consecutive points, so any range holding them all gives them in the order
-    that arc did."""
+    Replaces the per-point arc (an atan2 and an acos per point i). The partners are the points
+    on one arc of B's circle, so consecutive: any range shorter than the circle that holds
+    them all gives them in the order that arc did."""
     if hi < lo:
         return -1
     n_p = points.shape[1]
