@@ -25,7 +25,7 @@ from .ledger import note_energy
 from .history import recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
                   tangential_force)
-from .surface import arc_range, chord_normal, half_arc, place_grain
+from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
 CANDIDATE_DS, CANDIDATE_DS_PLUS_OVERLAP = 0, 1
@@ -42,19 +42,19 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
     return 0.5 * (own + partner)
 
 
-# A partner closer than the reach by less than this fraction of reach^2 is decided by the
-# arc of B facing point i (partners_on_arc), as the candidate search always did: the window
-# search then finds the same partners in the same order to the last bit.
+# A partner within round-off of the reach (dist^2 >= EDGE reach^2) might lie outside the arc
+# of B facing point i that the candidate search used: that arc then decides (partners_on_arc),
+# so the window search gives the search's partners, in its order, to the last bit.
 EDGE = 1.0 - 1e-3
 
 
 @njit(inline="always")
 def partner_window(d, ex, ey, r_a, r_b, angle_b, reach, n_p):
     """Index range (mod Np) of the points of B that can lie within reach of a point of A: the
-    arc of B within R_A + reach of A's centre (e = A's centre - B's), one point wider each
-    side for round-off. Empty (lo > hi) where the per-point arcs must decide: the window
-    would wrap, or reach >= R_B, where a per-point arc can cover the whole circle and its
-    points then run from index 0."""
+    arc of B within R_A + reach of A's centre (e = A's centre - B's; it holds the arc facing
+    each point of A), one point wider each side for round-off. Empty (lo > hi) where the
+    per-point arcs must decide: the window would wrap, or reach >= R_B, where such an arc can
+    span the whole circle and its points then run from index 0."""
     psb = half_arc(r_b, d, r_a + reach)
     if psb < 0.0 or reach >= r_b or n_p < 7:
         return 0, -1
@@ -69,9 +69,9 @@ def partners_in_window(points, rix, riy, b, lo, hi, reach, out):
     """Points j of B within reach of r_A^i, in index order from lo, into out; returns their
     count, or -1 when the window is empty or a point is within round-off of the reach.
 
-    Replaces the per-point arc (an atan2 and an acos per point i): within reach < R_B the
-    partners are consecutive points, so any range holding them all gives them in the order
-    that arc did."""
+    Replaces the per-point arc (an atan2 and an acos per point i). The partners are the points
+    on one arc of B's circle, so consecutive: any range shorter than the circle that holds
+    them all gives them in the order that arc did."""
     if hi < lo:
         return -1
     n_p = points.shape[1]
@@ -149,14 +149,18 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
             psi = half_arc(radius[a], d, radius[b] + reach)
             if psi < 0.0:
                 continue
-            if not placed[a]:
-                place_grain(pos, angle, radius, a, table_c, table_s, points)
-                placed[a] = 1
-            if not placed[b]:
-                place_grain(pos, angle, radius, b, table_c, table_s, points)
-                placed[b] = 1
             k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
             w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
+            # the points read: A's arc, B's window (the per-point arcs lie in it), and the
+            # neighbours either side for the chord normals; all of B without a window
+            if not placed[a]:
+                place_arc(pos, angle, radius, a, table_c, table_s, points, k_lo - 1, k_hi + 1)
+            if not placed[b]:
+                if w_hi >= w_lo:
+                    place_arc(pos, angle, radius, b, table_c, table_s, points, w_lo - 1, w_hi + 1)
+                else:
+                    place_grain(pos, angle, radius, b, table_c, table_s, points)
+                    placed[b] = 1
             c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
             sum_al = 0.0
             sum_fx = 0.0
