@@ -2,9 +2,9 @@
 
 `Grains` holds the grains a rank owns, with everything that must travel when a grain
 migrates (state, tangential-spring history, the position at the last neighbour-list build)
-and their surface points, which do not travel: they are valid for the grains the force
-kernels placed this step (from position and angle, physics/surface.py), the others hold an
-older step's. `Halo` holds read-only copies of other grains (from neighbour strips or
+and their surface points, which do not travel: they are valid where the force kernels
+placed them this step (from position and angle, physics/surface.py: the arcs a pair reads,
+whole grains at a wall), and hold an older step's (or nothing) elsewhere. `Halo` holds read-only copies of other grains (from neighbour strips or
 periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
 the force kernels read, allocated at each list build and updated in place between builds.
 Rows can be packed into one float64 matrix per message (ids are exact below 2**53).
