@@ -402,7 +402,8 @@ class Simulation:
             return history.empty(n_own, self.slots)
         # after a migration the count changed: the spare lists resized in their own memory
         # where it holds them, new rows empty (history.empty's values)
-        spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
+        if len(spare[0]) != n_own:
+            spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
         history.clear(*spare)
         return spare
 

@@ -29,17 +29,17 @@ def guard_pass(n, pos, vel, spin, force, torque, mass, pos_ref, kick, dt, stats,
     moved = 0.0
     for a in range(n):
         total += state_sum(a, pos, vel, spin, force, torque)
-        moved = max(moved, next_displacement2(a, pos, vel, force, mass, pos_ref, kick, dt))
+        moved = max(moved, next_displacement2(a, pos, vel, force, kick / mass[a], pos_ref, dt))
     return fill_buffer(stats, total, moved, stop, limit, warned, buf), moved
 
 
 @njit(inline="always")
-def next_displacement2(a, pos, vel, force, mass, pos_ref, kick, dt):
-    """|x - x_ref|^2 of grain a after the next step's kick (by `kick` seconds of the present
-    force) and drift (dt), with the same operations as integrate.predict / kick_drift, so
-    the same bits as the positions that step will give."""
-    dx = pos[a, 0] + dt * (vel[a, 0] + kick * force[a, 0] / mass[a]) - pos_ref[a, 0]
-    dy = pos[a, 1] + dt * (vel[a, 1] + kick * force[a, 1] / mass[a]) - pos_ref[a, 1]
+def next_displacement2(a, pos, vel, force, km, pos_ref, dt):
+    """|x - x_ref|^2 of grain a after the next step's kick (km = kick time / mass, times the
+    present force) and drift (dt), with the same operations as integrate.predict and
+    kick_drift, so the same bits as the positions that step will give."""
+    dx = pos[a, 0] + dt * (vel[a, 0] + km * force[a, 0]) - pos_ref[a, 0]
+    dy = pos[a, 1] + dt * (vel[a, 1] + km * force[a, 1]) - pos_ref[a, 1]
     return dx * dx + dy * dy
 
 

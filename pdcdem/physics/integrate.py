@@ -3,8 +3,9 @@
 Velocity Verlet = predict (kick dt/2, drift dt, kick dt/2 with the old forces: a prediction
 of v(t+dt) for the dashpots), forces, kick_correct(dt/2).
 Semi-implicit Euler (the paper's update) = forces, kick_drift (kick dt, drift dt).
-The fused passes do the same operations as separate kick and drift passes (h F / m once,
-added twice), so they give the same bits with a third of the memory traffic and divisions.
+One pass over the grains per stage, and one division per grain for each of the mass and
+the moment of inertia (h/m times F, not h F/m per component): the passes are bound by their
+divisions. guard.next_displacement2 predicts the next drift with the same operations.
 """
 from numba import njit
 
@@ -15,9 +16,10 @@ from .guard import fill_buffer, next_displacement2, state_sum
 def predict(n, pos, angle, vel, spin, force, torque, mass, inertia, h, dt):
     """v += h F/m; x += dt v; v += h F/m (and the same for spin and angle), h = dt/2."""
     for a in range(n):
-        dvx = h * force[a, 0] / mass[a]
-        dvy = h * force[a, 1] / mass[a]
-        dw = h * torque[a] / inertia[a]
+        hm = h / mass[a]
+        dvx = hm * force[a, 0]
+        dvy = hm * force[a, 1]
+        dw = (h / inertia[a]) * torque[a]
         vx = vel[a, 0] + dvx
         vy = vel[a, 1] + dvy
         w = spin[a] + dw
@@ -33,9 +35,10 @@ def predict(n, pos, angle, vel, spin, force, torque, mass, inertia, h, dt):
 def kick_drift(n, pos, angle, vel, spin, force, torque, mass, inertia, dt):
     """v += dt F/m, then x += dt v (semi-implicit Euler)."""
     for a in range(n):
-        vel[a, 0] += dt * force[a, 0] / mass[a]
-        vel[a, 1] += dt * force[a, 1] / mass[a]
-        spin[a] += dt * torque[a] / inertia[a]
+        km = dt / mass[a]
+        vel[a, 0] += km * force[a, 0]
+        vel[a, 1] += km * force[a, 1]
+        spin[a] += (dt / inertia[a]) * torque[a]
         pos[a, 0] += dt * vel[a, 0]
         pos[a, 1] += dt * vel[a, 1]
         angle[a] += dt * spin[a]
@@ -50,9 +53,10 @@ def kick_correct(n, vel, spin, force, torque, force_old, torque_old, mass, inert
     total = 0.0
     moved = 0.0
     for a in range(n):
-        vel[a, 0] += h * (force[a, 0] - force_old[a, 0]) / mass[a]
-        vel[a, 1] += h * (force[a, 1] - force_old[a, 1]) / mass[a]
-        spin[a] += h * (torque[a] - torque_old[a]) / inertia[a]
+        hm = h / mass[a]
+        vel[a, 0] += hm * (force[a, 0] - force_old[a, 0])
+        vel[a, 1] += hm * (force[a, 1] - force_old[a, 1])
+        spin[a] += (h / inertia[a]) * (torque[a] - torque_old[a])
         total += state_sum(a, pos, vel, spin, force, torque)
-        moved = max(moved, next_displacement2(a, pos, vel, force, mass, pos_ref, h, dt))
+        moved = max(moved, next_displacement2(a, pos, vel, force, hm, pos_ref, dt))
     return fill_buffer(stats, total, moved, stop, limit, warned, buf), moved
