@@ -8,6 +8,15 @@ from pdcdem.analysis.impact import ImpactRecorder
 from pdcdem.simulation import Simulation, contact_time
 
 
+def used_slots(h_n, slots):
+    """A spring-history field with the slots beyond each grain's count zeroed: those are not
+    state (physics/history.py), so runs are compared on the slots in use."""
+    import numpy as np
+    out = np.array(slots, copy=True)
+    out[np.arange(out.shape[1])[None, :] >= np.asarray(h_n)[:, None]] = 0
+    return out
+
+
 def load(name, **keys):
     """Built-in scene with overrides given as section__key=value."""
     return scn.load(name).with_values(**keys)

@@ -7,6 +7,7 @@ Run: mpiexec -n 2 python -m pytest tests/test_strips_mpi.py -m mpi --with-mpi
 import numpy as np
 import pytest
 from mpi4py import MPI
+from helpers import used_slots
 
 from pdcdem import scene as scn
 from pdcdem.parallel.strips import DecompositionError
@@ -49,6 +50,14 @@ def crossings(sim):
                     sim.strips.sum([c["migrated"], c["x_folds"], c["le_folds"], c["balances"]]).astype(int)))
 
 
+def in_use(rows):
+    """The spring slots in use only (the others are not state, physics/history.py)."""
+    if rows is not None:
+        for f in ("h_partner", "h_point", "h_xi"):
+            rows[f] = used_slots(rows["h_n"].astype(int), rows[f])
+    return rows
+
+
 @pytest.mark.mpi(min_size=2)
 @pytest.mark.parametrize("name,method,balance", [
     ("shear_cell", "dem", 0), ("shear_cell", "dcdem", 25),
@@ -64,11 +73,11 @@ def test_one_and_two_ranks_give_the_same_bits(name, method, balance):
     ref = Simulation(s, MPI.COMM_SELF) if WORLD.rank == 0 else None
     for _ in range(4):  # 4 x 500 steps, compared after each part
         sim.run(500)
-        got = sim.global_rows(fields)
+        got = in_use(sim.global_rows(fields))
         differ = None
         if ref is not None:
             ref.run(500)
-            want = ref.global_rows(fields)
+            want = in_use(ref.global_rows(fields))
             differ = {f: float(np.max(np.abs(got[f] - want[f]), initial=0.0)) if got[f].shape == want[f].shape
                       else "shape" for f in fields if not np.array_equal(got[f], want[f])}
         differ = WORLD.bcast(differ)  # every rank fails together instead of waiting for rank 0

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from helpers import load, run_impact
+from helpers import load, run_impact, used_slots
 from mpi4py import MPI
 from output_helpers import SHEAR, assert_same_datasets, run
 
@@ -63,6 +63,8 @@ def check_with_fresh_lists(sim):
         real(dt_hist)
         sim.lists = kept
         want = (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi)
+        got = got[:3] + [used_slots(got[2], a) for a in got[3:]]
+        want = want[:3] + tuple(used_slots(want[2], a) for a in want[3:])
         if not all(np.array_equal(x, y) for x, y in zip(got, want)):
             seen["bad"].append(sim.step_count)
         seen["steps"] += 1
@@ -92,7 +94,8 @@ def by_gid(sim, field):
     """A field of the owned grains in global-id order (the rows' order is the spatial sort's,
     which depends on the skin)."""
     g = sim.grains
-    return getattr(g, field)[np.argsort(g.gid)]
+    a = used_slots(g.h_n, getattr(g, field)) if field in ("h_partner", "h_point", "h_xi") else getattr(g, field)
+    return a[np.argsort(g.gid)]
 
 
 @pytest.mark.parametrize("method", ["dem", "dcdem"])

@@ -3,7 +3,8 @@
 DEM keeps one slot per grain pair (point = -1); DCDEM one per (grain A, point i, partner B).
 A partner is the other grain's global id, or WALL_BOTTOM/WALL_TOP. Each grain owns its
 slots, so they migrate with it. Kernels read the old lists and write new ones: a contact
-not seen this step is dropped, which is how histories are removed at separation.
+not seen this step is dropped, which is how histories are removed at separation. Only the
+first `count` slots of a grain hold springs; the others may hold stale values.
 """
 import numpy as np
 from numba import njit
@@ -22,14 +23,11 @@ def empty(n, slots):
 
 @njit(cache=True)
 def clear(n_n, n_partner, n_point, n_xi):
-    """Make lists written by `store` equal to `empty(n, slots)` again, touching only the slots
-    in use: filling all n x slots entries anew every step cost more than the DEM contact
-    kernel at 57k grains (and DCDEM keeps 96 slots a grain)."""
+    """Empty lists written by `store`: every count to zero. The slots beyond a grain's count
+    are never read (recall, store, the checkpoint and the ledger stop at the count), so the
+    values an older step left there are not state; clearing them too cost ~5% of a DEM step
+    at 57k grains (a cache miss per slot in use)."""
     for a in range(len(n_n)):
-        for s in range(n_n[a]):
-            n_partner[a, s] = -9
-            n_point[a, s] = 0
-            n_xi[a, s] = 0.0
         n_n[a] = 0
 
 
