@@ -1,15 +1,16 @@
 """Benchmark: grain-steps per second of DEM and DCDEM on the shear-cell family, side by side
 with LAMMPS on the same DEM scene, written to docs/bench.md. A measurement, never a test.
 
-    python -m pdcdem bench                    the full table (about 20 min on 2 cores)
-    python -m pdcdem bench --quick            N = 357 and 5712, one repeat (a few minutes)
+    python -m pdcdem bench                    the full table (about 6 min on 2 cores)
+    python -m pdcdem bench --quick            N = 357 and 5712, one repeat and round (a minute)
     python -m pdcdem bench --no-lammps -o -   print the page instead of writing docs/bench.md
 
 Cells: the paper's shear cell (357 grains in 1 m x 1 m, walls at -0.5/+0.5 m/s) and larger
 periodic cells at the same area fraction (5712 grains in 4 m x 4 m, 57120 in 16 m x 10 m).
 Each case runs in its own process (`mpiexec -n RANKS python -m pdcdem.bench case ...`): warm
 steps (numba cache loaded, first contacts formed), then REPEATS timed segments whose median is
-reported, with the step time split by the Simulation timers; after them a few snapshots are
+taken, with the step time split by the Simulation timers; every case runs ROUNDS times, the
+rounds one after the other, and its median round is reported; after them a few snapshots are
 written to time the output. The LAMMPS run starts from the same grains (positions, velocities,
 radii, masses) with the same contact law, dt, walls and number of steps.
 
@@ -35,8 +36,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # name -> (grains.count, domain.length_x, domain.length_y): the area fraction of the paper's cell
 CELLS = {357: (357, 1.0, 1.0), 5712: (5712, 4.0, 4.0), 57120: (57120, 16.0, 10.0)}
 POINTS = (30, 90, 300)
-# grain-steps per timed segment: a few seconds per segment on one core
-WORK = {"dem": 1.5e6, 30: 4e5, 90: 1.5e5, 300: 4e4}
+# grain-steps per timed segment: about a second per segment on one core, and at 57k grains
+# still ~100 DEM steps (~9 list builds; a segment of 2 or 3 builds swung the median by ~15%)
+WORK = {"dem": 6e6, 30: 2e6, 90: 2e6, 300: 1e6}
 SNAPSHOTS = 5  # written after the timed segments to time the output
 # m/s of random grain velocity on top of the linear shear profile: the first collisions within
 # the warm steps instead of after ~1 s of shearing (the packing starts with no contact)
@@ -266,6 +268,14 @@ def measure(py: str, n: int, method: str, points: int | None, ranks: int, repeat
     return json.loads(lines[-1])
 
 
+def _median_rounds(results: list, key: tuple) -> list:
+    """One result per case: the round with the median rate (with its segments and timers)."""
+    cases = {}
+    for r in results:
+        cases.setdefault(tuple(r[k] for k in key), []).append(r)
+    return [sorted(rs, key=_rate)[len(rs) // 2] for rs in cases.values()]
+
+
 def _load() -> str:
     with open("/proc/loadavg") as f:
         return " ".join(f.read().split()[:3])
@@ -278,7 +288,8 @@ def _rate(res: dict) -> float:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m pdcdem bench", description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="N = 357 and 5712, Np = 90 only, one repeat")
-    p.add_argument("--repeats", type=int, default=3, help="timed segments per case (median reported)")
+    p.add_argument("--repeats", type=int, default=3, help="timed segments per case and round (median reported)")
+    p.add_argument("--rounds", type=int, default=3, help="runs of every case (the median round reported)")
     p.add_argument("--sizes", type=lambda t: [int(x) for x in t.split(",")], default=None,
                    help=f"grain counts, from {', '.join(map(str, CELLS))}")
     p.add_argument("--no-lammps", action="store_true", help="skip the LAMMPS side even if lmp is installed")
@@ -289,6 +300,7 @@ def main(argv=None) -> int:
     if bad:
         p.error(f"--sizes {bad}: choose from {', '.join(map(str, CELLS))}")
     repeats = 1 if args.quick else args.repeats
+    rounds = 1 if args.quick else args.rounds
     points = (90,) if args.quick else POINTS
     py = sys.executable
     lmp = None if args.no_lammps else lammps_binary()
@@ -298,30 +310,32 @@ def main(argv=None) -> int:
     def say(text):
         print(text, flush=True)
 
-    results = []
-    for n in sizes:
-        for ranks in (1, 2):
-            for method, np_ in [("dem", None)] + [("dcdem", q) for q in points]:
-                res = measure(py, n, method, np_, ranks, repeats)
-                results.append(res)
-                say(f"pdcdem {method:5s} Np={np_ or '-':>3} N={n:6d} ranks={ranks}: "
-                    f"{_rate(res):.4g} grain-steps/s ({res['contacts_per_grain']:.2f} contacts/grain)")
-            loads.append(_load())
-    lammps = []
-    if lmp:
+    # every case (pdcdem and LAMMPS) once per round, the rounds one after the other: a slow
+    # spell of the machine (the same case's timing varies by up to ~30% between runs here)
+    # then hits one round of many cases, and each case reports its median round
+    results, lammps = [], []
+    for k in range(rounds):
         for n in sizes:
             for ranks in (1, 2):
-                steps = max(20, int(WORK["dem"] / n))
-                res = run_lammps(lmp, n, ranks, steps, max(20, steps // 4), repeats)
-                lammps.append(res)
-                say(f"LAMMPS dem N={n:6d} ranks={ranks}: {_rate(res):.4g} grain-steps/s")
-        loads.append(_load())
+                for method, np_ in [("dem", None)] + [("dcdem", q) for q in points]:
+                    res = measure(py, n, method, np_, ranks, repeats)
+                    results.append(res)
+                    say(f"round {k + 1}: pdcdem {method:5s} Np={np_ or '-':>3} N={n:6d} ranks={ranks}: "
+                        f"{_rate(res):.4g} grain-steps/s ({res['contacts_per_grain']:.2f} contacts/grain)")
+                if lmp:
+                    steps = max(20, int(WORK["dem"] / n))
+                    res = run_lammps(lmp, n, ranks, steps, max(20, steps // 4), repeats)
+                    lammps.append(res)
+                    say(f"round {k + 1}: LAMMPS dem N={n:6d} ranks={ranks}: {_rate(res):.4g} grain-steps/s")
+            loads.append(_load())
+    results = _median_rounds(results, ("n", "method", "points", "ranks"))
+    lammps = _median_rounds(lammps, ("n", "ranks"))
     with tempfile.TemporaryDirectory() as cache:
         cold = {m: startup(py, Path(cache) / m, m) for m in ("dem", "dcdem")}
         warm = {m: statistics.median(startup(py, Path(cache) / m, m) for _ in range(3)) for m in ("dem", "dcdem")}
     say(f"start-up: cold {cold}, warm {warm}")
     loads.append(_load())
-    page = render(results, lammps, cold, warm, repeats, started, loads, lmp)
+    page = render(results, lammps, cold, warm, repeats, rounds, started, loads, lmp)
     if args.out == "-":
         print(page)
     else:
@@ -331,7 +345,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
+def render(results, lammps, cold, warm, repeats, rounds, started, loads, lmp) -> str:
     import platform
 
     import numba
@@ -368,8 +382,10 @@ def render(results, lammps, cold, warm, repeats, started, loads, lmp) -> str:
               "are pessimistic and noisier than on an idle machine." if shared else "The machine was otherwise idle."),
            "", "Method: each case is its own process (`mpiexec -n RANKS python -m pdcdem.bench case`). It builds the "
            "scene, runs warm steps (not timed), then "
-           f"{repeats} timed segment(s); the median segment is reported, with the step time of the slowest "
-           "rank split by `Simulation.timers`. Grains start from the random packing with the linear shear "
+           f"{repeats} timed segment(s); the median segment is taken, with the step time of the slowest "
+           f"rank split by `Simulation.timers`. Every case (LAMMPS's too) runs in {rounds} round(s), one after "
+           "the other, and the round with the median rate is reported: the same case's timing varies by up to "
+           "~30% between runs on this machine. Grains start from the random packing with the linear shear "
            "profile, so the contact counts below are those of the first collisions, not the steady state.",
            "", "## Grain-steps per second", "",
            "| N | cell | ranks | DEM | " + " | ".join(f"DCDEM Np={q}" for q in points) + " | LAMMPS DEM | pdcdem/LAMMPS |",
