@@ -229,8 +229,8 @@ def test_failure_on_one_rank_ends_all_ranks(tmp_path, case):
     err = p.stderr
     assert p.returncode != 0, p.stdout + err
     if case == "raise":
-        assert "pdcdem (rank 1/2): unexpected failure" in err, err
-        assert "RuntimeError: PDCDEM_TEST_FAULT: fault injected at step 20" in err, err
+        assert "pdcdem (rank 1/2): unexpected failure" in err, p.stdout + err
+        assert "RuntimeError: PDCDEM_TEST_FAULT: fault injected at step 20" in err, p.stdout + err
         return
     assert p.returncode == 3, err
     for rank in (0, 1):  # the collective guard stops every rank with the same message
