@@ -258,6 +258,10 @@ def main(argv=None) -> int:
         # a failure on one rank only: say where, then end all ranks instead of hanging them
         print(f"{prefix}: unexpected failure:\n{traceback.format_exc()}", file=sys.stderr, flush=True)
         if comm.Get_size() > 1:
+            # MPI_Abort ends the job at once, and the launcher can drop output still in its pipes
+            # (seen once in ~100 runs, under load): give it a moment to forward the message
+            import time
+            time.sleep(0.5)
             comm.Abort(1)
         return 1
 
