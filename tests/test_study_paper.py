@@ -39,7 +39,8 @@ def test_report_has_every_section_and_only_finite_numbers(quick):
                     "## Shear cell", "## Runs"):
         assert section in report
     assert "python -m pdcdem study paper --quick" in report  # the header says how it was made
-    bad = [n for n in _numbers(report) if not math.isfinite(float(n))]
+    # not the commit hash, which can read as a number ("commit 2e76763" is 2 x 10^76763)
+    bad = [n for n in _numbers(re.sub(r"commit [0-9a-f]+", "commit", report)) if not math.isfinite(float(n))]
     assert not bad, f"non-finite numbers in the report: {bad[:5]}"
 
 
