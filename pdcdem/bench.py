@@ -1,7 +1,7 @@
 """Benchmark: grain-steps per second of DEM and DCDEM on the shear-cell family, side by side
 with LAMMPS on the same DEM scene, written to docs/bench.md. A measurement, never a test.
 
-    python -m pdcdem bench                    the full table (about 6 min on 2 cores)
+    python -m pdcdem bench                    the full table (about 3 min on 2 cores)
     python -m pdcdem bench --quick            N = 357 and 5712, one repeat and round (a minute)
     python -m pdcdem bench --no-lammps -o -   print the page instead of writing docs/bench.md
 
