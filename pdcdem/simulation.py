@@ -24,8 +24,7 @@ from . import initial
 from .analysis.energy import EnergyLedger
 from .parallel.strips import Box, Strips
 from .physics import history
-from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS,
-                          ST_OVERFLOW, ST_POINTS, STATS_SIZE)
+from .physics.dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE
 from .physics.guard import (GF_ALARM, GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP,
                            GF_STOP, GUARD_FLAGS, guard_pass)
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
