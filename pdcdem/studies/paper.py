@@ -576,7 +576,7 @@ def write_tables(out: Path, runs, ob, nm, soft, sh, claim_rows, done):
 def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--quick", action="store_const", dest="plan", const="quick", default="full",
                    help=f"all impacts, but only {PLANS['quick'].shear_time:g} s of shear cell (a few minutes "
-                        f"in all; default: {PLANS['full'].shear_time:g} s, about two hours on 2 cores)")
+                        f"in all; default: {PLANS['full'].shear_time:g} s, about 5 minutes on 2 cores)")
     p.add_argument("-o", "--out", type=Path, default=Path("docs/paper"), help="report folder (default docs/paper)")
     p.add_argument("--runs", type=Path, default=None, help="folder for the run files (default out/paper/PLAN)")
     p.add_argument("--shear-time", type=float, default=None, help="override the plan's shear-cell length (s)")
