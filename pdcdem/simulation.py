@@ -394,8 +394,8 @@ class Simulation:
         self._checked = None  # the guard's (alarm, displacement), if the step's last pass takes them
 
     def _fresh_history(self, n_own):
-        """Empty spring lists for this step: last step's old lists, cleared (clearing the slots
-        in use is far cheaper than new n x slots arrays each step)."""
+        """Empty spring lists for this step: last step's old lists with their counts cleared
+        (far cheaper than new n x slots arrays each step)."""
         spare, self._spare_history = getattr(self, "_spare_history", None), None
         if spare is None:
             return history.empty(n_own, self.slots)
@@ -403,7 +403,7 @@ class Simulation:
         # where it holds them, new rows empty (history.empty's values)
         if len(spare[0]) != n_own:
             spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
-        history.clear(*spare)
+        history.clear(spare[0])
         return spare
 
     def _point_buffers(self, n_own):

@@ -4,8 +4,8 @@
 migrates (state, tangential-spring history, the position at the last neighbour-list build)
 and their surface points, which do not travel: they are valid where the force kernels
 placed them this step (from position and angle, physics/surface.py: the arcs a pair reads,
-whole grains at a wall), and hold an older step's (or nothing) elsewhere. `Halo` holds read-only copies of other grains (from neighbour strips or
-periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
+whole grains at a wall), and hold an older step's (or nothing) elsewhere. `Halo` holds
+read-only copies of other grains (from neighbour strips or periodic images). `Assembled` keeps owned and halo grains in one set of arrays, the ones
 the force kernels read, allocated at each list build and updated in place between builds.
 Rows can be packed into one float64 matrix per message (ids are exact below 2**53).
 """
@@ -68,8 +68,8 @@ class _Rows:
     def __len__(self):
         return len(self.gid)
 
-    def _like(self, n=0, **arrays):
-        return type(self)(self.n_points, self.slots, n, **arrays)
+    def _like(self, **arrays):
+        return type(self)(self.n_points, self.slots, **arrays)
 
     def take(self, index) -> "_Rows":
         return self._like(**{f: getattr(self, f)[index] for f in self.FIELDS})

@@ -21,14 +21,12 @@ def empty(n, slots):
             np.zeros((n, slots), np.int32), np.zeros((n, slots)))
 
 
-@njit(cache=True)
-def clear(n_n, n_partner, n_point, n_xi):
-    """Empty lists written by `store`: every count to zero. The slots beyond a grain's count
-    are never read (recall, store, the checkpoint and the ledger stop at the count), so the
-    values an older step left there are not state; clearing them too cost ~5% of a DEM step
-    at 57k grains (a cache miss per slot in use)."""
-    for a in range(len(n_n)):
-        n_n[a] = 0
+def clear(n_n):
+    """Empty the lists written by `store`: every count to zero. The slots beyond a grain's
+    count are never read (recall, store, the checkpoint and the ledger stop at the count), so
+    the values an older step left there are not state; clearing them too cost ~5% of a DEM
+    step at 57k grains (a cache miss per slot in use)."""
+    n_n[:] = 0
 
 
 @njit(inline="always")
