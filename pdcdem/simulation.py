@@ -24,12 +24,16 @@ from . import initial
 from .analysis.energy import EnergyLedger
 from .parallel.strips import Box, Strips
 from .physics import history
-from .physics.dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE
+from .physics.dcdem import dcdem_pair_forces
+from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE,
+                          dem_pair_forces)
 from .physics.guard import (GF_ALARM, GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP,
                            GF_STOP, GUARD_FLAGS, guard_pass)
+from .physics.integrate import kick_correct, kick_drift, kick_factors, predict
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
+from .physics.walls import dcdem_wall_forces, dem_wall_forces
 from .scene import Scene, SceneError
 from .state import Assembled, Grains, resized
 
@@ -274,6 +278,8 @@ class Simulation:
         self.build_step, self.t_build = step, step * self.dt
         self.plan, halo, halo_ref = self.strips.build_halo(g, self.t_build)
         t0 = time.perf_counter()
+        # the rows are fixed until the next build: the kicks' h/m and h/J per grain now
+        self._kick = kick_factors(0.5 * self.dt if self.verlet else self.dt, g.mass, g.inertia)
         self.asm = Assembled.around(g, halo)
         if len(self.walls):
             from .physics.walls import wall_candidates
@@ -293,7 +299,6 @@ class Simulation:
         self.strips.refresh_halo(self.plan, asm, self.t)
 
     def step(self):
-        from .physics.integrate import kick_correct, kick_drift, predict
         t0 = time.perf_counter()
         dt = self.dt
         g = self.grains
@@ -302,7 +307,7 @@ class Simulation:
             # with the old forces and correct once the new ones are known. Without this the
             # scheme is leapfrog (the same positions as semi-implicit Euler) and restitution
             # is off by ~1% at 50 steps per collision.
-            predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, 0.5 * dt, dt)
+            predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self._kick, dt)
             self.step_count += 1
             self.t = self.step_count * dt
             self.timers["integrate"] += time.perf_counter() - t0
@@ -315,11 +320,11 @@ class Simulation:
             self.compute_forces(dt)
             self._forces_spare = (f_old, t_old)
             t1 = time.perf_counter()
-            self._checked = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, g.mass, g.inertia,
-                                         0.5 * dt, g.pos, g.pos_ref, dt, self._stats_local, float(self.stop_signal),
+            self._checked = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, *self._kick,
+                                         g.pos, g.pos_ref, dt, self._stats_local, float(self.stop_signal),
                                          self._overlap_limit, self.warned_lost_centre, self._guard_buf)
         else:  # semi-implicit Euler: forces at the current state were computed last step
-            kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, g.mass, g.inertia, dt)
+            kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self._kick, dt)
             self.step_count += 1
             self.t = self.step_count * dt
             self.timers["integrate"] += time.perf_counter() - t0
@@ -343,8 +348,9 @@ class Simulation:
         t0 = time.perf_counter()
         g, asm = self.grains, self.asm
         n_own = len(g)
-        g.force[:] = 0.0
-        g.torque[:] = 0.0
+        if self.dcdem:  # the DEM pair kernel writes every owned grain's force and torque
+            g.force[:] = 0.0
+            g.torque[:] = 0.0
         self.wall_force[:] = 0.0
         stats = np.zeros(STATS_SIZE)
         energy = accumulator()
@@ -355,7 +361,6 @@ class Simulation:
             start, index = self.lists
         t1 = time.perf_counter()
         if n_own and self.dcdem:
-            from .physics.dcdem import dcdem_pair_forces
             self.point_force, self.point_alpha = self._point_buffers(n_own)
             # surface points are placed by the kernels, for the grains that need them this step
             placed = np.zeros(len(asm), np.uint8)
@@ -365,24 +370,20 @@ class Simulation:
                               g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats,
                               energy)
             if len(self.walls):
-                from .physics.walls import dcdem_wall_forces
                 dcdem_wall_forces(self.wall_near, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
                                   *self._point_table, placed, self.walls, self.law, self.q, dt_hist,
                                   g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                                   g.force, g.torque, self.contact_points, self.wall_force, stats, energy)
         elif n_own:
-            from .physics.dem import dem_pair_forces
+            # the energy of the springs of contacts that ended this step goes to the ledger in
+            # both kernels (history.note_dropped)
             dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, start, index,
                             self.law, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                             g.force, g.torque, stats, energy)
             if len(self.walls):
-                from .physics.walls import dem_wall_forces
                 dem_wall_forces(self.wall_near, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
                                 dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                                 g.force, g.torque, self.wall_force, stats, energy)
-            # energy ledger: tangential springs of the contacts that ended this step
-            history.dropped_spring_energy(n_own, g.h_n, g.h_partner, g.h_point, g.h_xi, *new[:3],
-                                          self.law[LAW_KT], energy)
         old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists
@@ -419,9 +420,9 @@ class Simulation:
         reduces it. The message is only formatted when there is something to say."""
         g, stats, checked, buf = self.grains, self._stats_local, self._checked, self._guard_buf
         if checked is None:  # not taken by the velocity Verlet correction (semi-implicit Euler, a start)
-            checked = guard_pass(len(g), g.pos, g.vel, g.spin, g.force, g.torque, g.mass, g.pos_ref,
-                                 0.5 * self.dt if self.verlet else self.dt, self.dt, stats, float(self.stop_signal),
-                                 self._overlap_limit, self.warned_lost_centre, buf)
+            checked = guard_pass(len(g), g.pos, g.vel, g.spin, g.force, g.torque, self._kick[0], g.pos_ref,
+                                 self.dt, stats, float(self.stop_signal), self._overlap_limit, self.warned_lost_centre,
+                                 buf)
         self._checked = None
         alarm, moved = checked
         if self.strips.size > 1:

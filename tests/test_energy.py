@@ -91,7 +91,7 @@ def test_guard_probe_catches_an_infinite_force_on_a_grain_at_rest():
     buf = np.empty(STATS_SIZE + GUARD_FLAGS)
 
     def alarm():
-        return guard_pass(n, pos, vel, spin, force, torque, mass, pos, 0.5, 1.0, stats, 0.0, 0.2, False, buf)[0]
+        return guard_pass(n, pos, vel, spin, force, torque, 0.5 / mass, pos, 1.0, stats, 0.0, 0.2, False, buf)[0]
 
     assert alarm() == 0 and buf[STATS_SIZE + GF_NONFINITE] == 0.0
     force[1, 0] = np.inf

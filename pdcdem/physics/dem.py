@@ -9,7 +9,7 @@ import math
 
 from numba import njit
 
-from .history import recall, store
+from .history import note_dropped, recall, store
 from .ledger import note_energy
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
                   tangential_force, tangential_loss)
@@ -35,8 +35,11 @@ def note_overlap(stats, overlap, r_min, g):
 def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_index, law, dt_hist,
                     h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                     force, torque, stats, energy):
-    """Add the DEM contact force and torque on each owned grain; write its new history."""
+    """The DEM contact force and torque on each owned grain (written, so the arrays need no
+    clearing first; the wall kernel adds to them); write its new history, and the energy of
+    its pair springs that ended."""
     for a in range(n_own):
+        fx = fy = ta = 0.0
         for s in range(nbr_start[a], nbr_start[a + 1]):
             b = nbr_index[s]
             ex = pos[b, 0] - pos[a, 0]
@@ -73,9 +76,9 @@ def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_ind
             ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
             if not store(n_n, n_partner, n_point, n_xi, a, gid[b], -1, xi):
                 stats[ST_OVERFLOW] += 1
-            force[a, 0] += -fn * nx + ft * tx
-            force[a, 1] += -fn * ny + ft * ty
-            torque[a] += lever_a * ft
+            fx += -fn * nx + ft * tx
+            fy += -fn * ny + ft * ty
+            ta += lever_a * ft
             stats[ST_CONTACTS] += 1
             # each pair is seen from both sides: half its energy terms on each
             loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
@@ -83,3 +86,5 @@ def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_ind
             note_energy(energy, 0.5, 0.5 * law[LAW_KN] * overlap * overlap + 0.5 * law[LAW_KT] * xi * xi,
                         normal_dashpot_power(law, fn, overlap, vn), 0.0 if slides else loss, loss if slides else 0.0)
             note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
+        force[a, 0], force[a, 1], torque[a] = fx, fy, ta
+        note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, False, law[LAW_KT], energy)

@@ -18,18 +18,19 @@ GUARD_FLAGS = 8
 
 
 @njit(cache=True)
-def guard_pass(n, pos, vel, spin, force, torque, mass, pos_ref, kick, dt, stats, stop, limit, warned, buf):
+def guard_pass(n, pos, vel, spin, force, torque, kick_m, pos_ref, dt, stats, stop, limit, warned, buf):
     """The guard's pass over the owned grains, filling its buffer (fill_buffer): the sum of
     every position, velocity, spin, force and torque component, finite only if all are (the
     non-finite check), and the largest squared displacement from pos_ref after the next
-    step's kick and drift (its rebuild test rides on this step's reduction). Returns (alarm,
-    displacement). integrate.kick_correct takes the same sums in its pass, so a velocity
-    Verlet step needs no pass of its own."""
+    step's kick (kick_m: its h/m per grain, integrate.kick_factors) and drift (its rebuild
+    test rides on this step's reduction). Returns (alarm, displacement).
+    integrate.kick_correct takes the same sums in its pass, so a velocity Verlet step needs
+    no pass of its own."""
     total = 0.0
     moved = 0.0
     for a in range(n):
         total += state_sum(a, pos, vel, spin, force, torque)
-        moved = max(moved, next_displacement2(a, pos, vel, force, kick / mass[a], pos_ref, dt))
+        moved = max(moved, next_displacement2(a, pos, vel, force, kick_m[a], pos_ref, dt))
     return fill_buffer(stats, total, moved, stop, limit, warned, buf), moved
 
 

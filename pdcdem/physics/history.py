@@ -50,20 +50,23 @@ def store(n_n, n_partner, n_point, n_xi, a, partner, point, xi):
     return True
 
 
-@njit(cache=True)
-def dropped_spring_energy(n, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, k_t, energy):
-    """Energy ledger: 1/2 k_t xi^2 of the springs in the old lists that the new lists no
-    longer hold (contacts that ended this step, their stored energy lost with them), into
-    energy[EN_SPRINGS_DROPPED]. Half for a grain partner (both grains of a DEM pair hold a
-    copy), all of it for a wall."""
-    for a in range(n):
-        for s in range(h_n[a]):
-            partner, point = h_partner[a, s], h_point[a, s]
-            kept = False
-            for r in range(n_n[a]):
-                if n_partner[a, r] == partner and n_point[a, r] == point:
-                    kept = True
-                    break
-            if not kept:
-                share = 0.5 if partner >= 0 else 1.0
-                exact_add(energy, EN_SPRINGS_DROPPED, share * 0.5 * k_t * h_xi[a, s] * h_xi[a, s])
+@njit(inline="always")
+def note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, walls, k_t, energy):
+    """Energy ledger: 1/2 k_t xi^2 of grain a's springs in the old lists that its new list no
+    longer holds (contacts that ended this step, their stored energy lost with them), into
+    energy[EN_SPRINGS_DROPPED]; the wall springs if `walls`, else the grain-pair springs.
+    Half for a grain partner (both grains of a DEM pair hold a copy), all of it for a wall.
+    Called by the kernel that has just written a's new slots of that kind (the exact sum
+    does not depend on the order), which spares a pass of its own over every grain."""
+    for s in range(h_n[a]):
+        partner, point = h_partner[a, s], h_point[a, s]
+        if (partner < 0) != walls:
+            continue
+        kept = False
+        for r in range(n_n[a]):
+            if n_partner[a, r] == partner and n_point[a, r] == point:
+                kept = True
+                break
+        if not kept:
+            share = 1.0 if walls else 0.5
+            exact_add(energy, EN_SPRINGS_DROPPED, share * 0.5 * k_t * h_xi[a, s] * h_xi[a, s])

@@ -37,10 +37,15 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
     """
     lo_x, lo_y, sx, sy, nx, ny = cell_grid(pos, n_all, cell_min)
     cell = np.empty(n_all, np.int64)
+    # the cell's column and row kept: recovering them from `cell` by an integer division
+    # and a remainder was ~15% of a build at 5.7k grains
+    cell_x = np.empty(n_all, np.int64)
+    cell_y = np.empty(n_all, np.int64)
     count = np.zeros(nx * ny + 1, np.int64)
     for a in range(n_all):
         cx = min(nx - 1, max(0, int((pos[a, 0] - lo_x) / sx)))
         cy = min(ny - 1, max(0, int((pos[a, 1] - lo_y) / sy)))
+        cell_x[a], cell_y[a] = cx, cy
         cell[a] = cx + nx * cy
         count[cell[a] + 1] += 1
     cell_start = np.cumsum(count)
@@ -63,8 +68,7 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
     # twice and was ~2x slower at 57k grains, and growing `index` inside the sweep ~1.4x
     bound = 0
     for a in range(n_own):
-        cx = cell[a] % nx
-        cy = cell[a] // nx
+        cx, cy = cell_x[a], cell_y[a]
         for jy in range(max(0, cy - 1), min(ny, cy + 2)):
             bound += cell_start[min(nx, cx + 2) + nx * jy] - cell_start[max(0, cx - 1) + nx * jy]
     start = np.zeros(n_own + 1, np.int64)
@@ -72,8 +76,7 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
     k = 0
     for a in range(n_own):
         start[a] = k
-        cx = cell[a] % nx
-        cy = cell[a] // nx
+        cx, cy = cell_x[a], cell_y[a]
         xa, ya, ra = pos[a, 0], pos[a, 1], radius[a]
         c_lo, c_hi = max(0, cx - 1), min(nx, cx + 2)
         for jy in range(max(0, cy - 1), min(ny, cy + 2)):

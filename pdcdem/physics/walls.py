@@ -10,7 +10,7 @@ from numba import njit
 
 from .dem import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, note_overlap
 from .ledger import EN_WALL_POWER, exact_add, note_energy
-from .history import recall, store
+from .history import note_dropped, recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, sliding, tangential_force,
                   tangential_loss)
 from .surface import arc_range, place_grain
@@ -31,7 +31,8 @@ def dem_wall_forces(near, pos, vel, spin, radius, mass, gid, walls, law, dt_hist
                     force, torque, wall_force, stats, energy):
     """Add wall contact forces on the owned grains `near` (ascending: those that can reach a
     wall before the next list build, wall_candidates); wall_force[k] receives the reaction
-    on wall k."""
+    on wall k. The energy of their wall springs that ended goes to the ledger here: a grain
+    with a wall spring last step is within reach of the wall, so among `near`."""
     for a in near:
         for w in range(walls.shape[0]):
             y_w, side, u_w = walls[w, 0], walls[w, 1], walls[w, 2]
@@ -67,6 +68,7 @@ def dem_wall_forces(near, pos, vel, spin, radius, mass, gid, walls, law, dt_hist
             exact_add(energy, EN_WALL_POWER + w, fx * u_w)  # wall w's power on the grain (its own row)
             stats[ST_CONTACTS] += 1
             note_overlap(stats, overlap, radius[a], gid[a])
+        note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, True, law[LAW_KT], energy)
 
 
 @njit(cache=True)
