@@ -287,10 +287,18 @@ class Simulation:
         self.lists = None
         if len(g):
             ref = np.concatenate([g.pos_ref, halo_ref])
-            self.lists = neighbour_lists(ref, self.asm.radius, self.asm.gid, len(g), len(self.asm),
-                                         self.margin + self.skin, self.reach + self.skin)
+            self.lists = self.pair_lists(neighbour_lists(ref, self.asm.radius, self.asm.gid, len(g), len(self.asm),
+                                                         self.margin + self.skin, self.reach + self.skin))
         self.rebuilds += 1
         self.timers["neighbours"] += time.perf_counter() - t0
+
+    @staticmethod
+    def pair_lists(lists):
+        """(start, index, owner, touching) from neighbour_lists' (start, index): the owner of
+        each entry and a buffer for the entries in contact (the DEM kernel's flat pass)."""
+        from .physics.neighbours import entry_owners
+        start, index = lists
+        return start, index, entry_owners(start), np.empty(len(index), np.int64)
 
     def _refresh(self):
         """Halo copies from their owners' current state (the force kernels then place the rigid
@@ -358,7 +366,7 @@ class Simulation:
         if self.dcdem or len(self.contact_points) != n_own:  # DEM leaves it zero
             self.contact_points = np.zeros(n_own, np.int64)
         if n_own:
-            start, index = self.lists
+            start, index, owner, touching = self.lists
         t1 = time.perf_counter()
         if n_own and self.dcdem:
             self.point_force, self.point_alpha = self._point_buffers(n_own)
@@ -377,8 +385,8 @@ class Simulation:
         elif n_own:
             # the energy of the springs of contacts that ended this step goes to the ledger in
             # both kernels (history.note_dropped)
-            dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, start, index,
-                            self.law, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+            dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, owner, index,
+                            touching, self.law, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                             g.force, g.torque, stats, energy)
             if len(self.walls):
                 dem_wall_forces(self.wall_near, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,

@@ -57,7 +57,7 @@ def check_with_fresh_lists(sim):
         got = [a.copy() for a in (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi)]
         kept = sim.lists
         asm = sim.asm
-        sim.lists = neighbour_lists(asm.pos, asm.radius, asm.gid, len(g), len(asm), sim.margin, sim.reach)
+        sim.lists = sim.pair_lists(neighbour_lists(asm.pos, asm.radius, asm.gid, len(g), len(asm), sim.margin, sim.reach))
         assert len(sim.lists[1]) < len(kept[1])  # the skin really widened the kept lists
         g.set_history(before)
         real(dt_hist)

@@ -32,59 +32,74 @@ def note_overlap(stats, overlap, r_min, g):
 
 
 @njit(cache=True)
-def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_start, nbr_index, law, dt_hist,
+def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_index, touching, law, dt_hist,
                     h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                     force, torque, stats, energy):
-    """The DEM contact force and torque on each owned grain (written, so the arrays need no
+    """The DEM contact force and torque on each owned grain (written: the arrays need no
     clearing first; the wall kernel adds to them); write its new history, and the energy of
-    its pair springs that ended."""
+    its pair springs that ended.
+
+    nbr_owner[s] is the owned grain of list entry s (neighbours.entry_owners), `touching` a
+    buffer as long as the lists. Most listed pairs do not touch (~5% do in the shear cells):
+    a first flat pass over the entries keeps those that may, without the branch per grain
+    of a loop over each grain's list, whose unpredictable exit cost as much as the forces at
+    5.7k grains. The kept entries are in list order, so each grain's forces are summed in
+    global-id order, as before."""
+    n_touch = 0
+    for s in range(len(nbr_index)):
+        a, b = nbr_owner[s], nbr_index[s]
+        ex = pos[b, 0] - pos[a, 0]
+        ey = pos[b, 1] - pos[a, 1]
+        r_sum = radius[a] + radius[b]
+        # a squared test with a margin far above round-off, without the square root (the
+        # exact test below decides), and written "not beyond" so that a NaN pair is kept
+        touching[n_touch] = s
+        n_touch += not (ex * ex + ey * ey > 1.000001 * r_sum * r_sum)
+    force[:n_own] = 0.0
+    torque[:n_own] = 0.0
+    for c in range(n_touch):
+        s = touching[c]
+        a, b = nbr_owner[s], nbr_index[s]
+        ex = pos[b, 0] - pos[a, 0]
+        ey = pos[b, 1] - pos[a, 1]
+        d2 = ex * ex + ey * ey
+        r_sum = radius[a] + radius[b]
+        d = math.sqrt(d2)
+        overlap = r_sum - d
+        if overlap <= 0.0:
+            continue
+        if d > 0.0:
+            nx, ny = ex / d, ey / d  # outward normal of A, towards B
+        else:
+            nx, ny = 1.0, 0.0
+        tx, ty = -ny, nx
+        lever_a = radius[a] - 0.5 * overlap
+        lever_b = radius[b] - 0.5 * overlap
+        # spin part summed in global-id order so A and B get the same bits
+        if gid[a] < gid[b]:
+            spin_part = spin[a] * lever_a + spin[b] * lever_b
+        else:
+            spin_part = spin[b] * lever_b + spin[a] * lever_a
+        rvx = vel[a, 0] - vel[b, 0]
+        rvy = vel[a, 1] - vel[b, 1]
+        vn = rvx * nx + rvy * ny
+        vt = (rvx * tx + rvy * ty) + spin_part
+        c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+        xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], -1)
+        fn = normal_force(law, c_n, overlap, vn)
+        ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
+        if not store(n_n, n_partner, n_point, n_xi, a, gid[b], -1, xi):
+            stats[ST_OVERFLOW] += 1
+        force[a, 0] += -fn * nx + ft * tx
+        force[a, 1] += -fn * ny + ft * ty
+        torque[a] += lever_a * ft
+        stats[ST_CONTACTS] += 1
+        # each pair is seen from both sides: half its energy terms on each
+        loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
+        slides = sliding(law, c_n, fn, xi_old + vt * dt_hist, vt)
+        note_energy(energy, 0.5, 0.5 * law[LAW_KN] * overlap * overlap + 0.5 * law[LAW_KT] * xi * xi,
+                    normal_dashpot_power(law, fn, overlap, vn), 0.0 if slides else loss, loss if slides else 0.0)
+        note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
     for a in range(n_own):
-        fx = fy = ta = 0.0
-        for s in range(nbr_start[a], nbr_start[a + 1]):
-            b = nbr_index[s]
-            ex = pos[b, 0] - pos[a, 0]
-            ey = pos[b, 1] - pos[a, 1]
-            d2 = ex * ex + ey * ey
-            r_sum = radius[a] + radius[b]
-            # most listed pairs do not touch: a squared test with a margin far above round-off
-            # skips them without the square root, the exact test below decides the rest
-            if d2 > 1.000001 * r_sum * r_sum:
-                continue
-            d = math.sqrt(d2)
-            overlap = r_sum - d
-            if overlap <= 0.0:
-                continue
-            if d > 0.0:
-                nx, ny = ex / d, ey / d  # outward normal of A, towards B
-            else:
-                nx, ny = 1.0, 0.0
-            tx, ty = -ny, nx
-            lever_a = radius[a] - 0.5 * overlap
-            lever_b = radius[b] - 0.5 * overlap
-            # spin part summed in global-id order so A and B get the same bits
-            if gid[a] < gid[b]:
-                spin_part = spin[a] * lever_a + spin[b] * lever_b
-            else:
-                spin_part = spin[b] * lever_b + spin[a] * lever_a
-            rvx = vel[a, 0] - vel[b, 0]
-            rvy = vel[a, 1] - vel[b, 1]
-            vn = rvx * nx + rvy * ny
-            vt = (rvx * tx + rvy * ty) + spin_part
-            c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
-            xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], -1)
-            fn = normal_force(law, c_n, overlap, vn)
-            ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
-            if not store(n_n, n_partner, n_point, n_xi, a, gid[b], -1, xi):
-                stats[ST_OVERFLOW] += 1
-            fx += -fn * nx + ft * tx
-            fy += -fn * ny + ft * ty
-            ta += lever_a * ft
-            stats[ST_CONTACTS] += 1
-            # each pair is seen from both sides: half its energy terms on each
-            loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
-            slides = sliding(law, c_n, fn, xi_old + vt * dt_hist, vt)
-            note_energy(energy, 0.5, 0.5 * law[LAW_KN] * overlap * overlap + 0.5 * law[LAW_KT] * xi * xi,
-                        normal_dashpot_power(law, fn, overlap, vn), 0.0 if slides else loss, loss if slides else 0.0)
-            note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
-        force[a, 0], force[a, 1], torque[a] = fx, fy, ta
-        note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, False, law[LAW_KT], energy)
+        if h_n[a]:
+            note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, False, law[LAW_KT], energy)

@@ -103,6 +103,16 @@ def neighbour_lists(pos, radius, gid, n_own, n_all, margin, cell_min):
 
 
 @njit(cache=True)
+def entry_owners(start):
+    """owner[s]: the owned grain whose list holds entry s (for kernels that loop over the
+    entries flat, physics/dem.py)."""
+    owner = np.empty(start[-1], np.int64)
+    for a in range(len(start) - 1):
+        owner[start[a]:start[a + 1]] = a
+    return owner
+
+
+@njit(cache=True)
 def max_displacement(pos, pos_ref, n):
     """Largest |pos[a] - pos_ref[a]| over a < n (0 for none): how far a grain has moved
     since the lists were built."""
