@@ -12,6 +12,7 @@ Rows can be packed into one float64 matrix per message (ids are exact below 2**5
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -98,13 +99,14 @@ class _Rows:
             setattr(self, f, a)
         return self
 
-    # one float64 row per grain, for buffer-based MPI messages
+    # one float64 row per grain, for buffer-based MPI messages (math.prod, not np.prod: these
+    # run for every field at each migration, and np.prod of a tuple costs ~5 us)
     def width(self) -> int:
-        return sum(int(np.prod(_shape(s, self.n_points, self.slots))) for s, _ in self.FIELDS.values())
+        return sum(math.prod(_shape(s, self.n_points, self.slots)) for s, _ in self.FIELDS.values())
 
     def pack(self, index=None) -> np.ndarray:
         rows = self if index is None else self.take(index)
-        cols = [getattr(rows, f).reshape(len(rows), int(np.prod(_shape(spec, self.n_points, self.slots))))
+        cols = [getattr(rows, f).reshape(len(rows), math.prod(_shape(spec, self.n_points, self.slots)))
                 for f, (spec, _) in self.FIELDS.items()]  # explicit widths: a 0-row array cannot use -1
         return np.ascontiguousarray(np.hstack(cols), dtype=np.float64)
 
@@ -112,7 +114,7 @@ class _Rows:
         n, arrays, col = len(buf), {}, 0
         for f, (spec, dtype) in self.FIELDS.items():
             shape = _shape(spec, self.n_points, self.slots)
-            w = int(np.prod(shape))
+            w = math.prod(shape)
             arrays[f] = buf[:, col:col + w].reshape((n,) + shape).astype(dtype)
             col += w
         return self._like(**arrays)

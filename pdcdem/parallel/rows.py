@@ -1,4 +1,5 @@
-"""Halo rows: the grain fields a halo copy needs, packed one float64 row per grain.
+"""Halo rows: the grain fields a halo copy needs, packed one float64 row per grain (and
+`strip_of`, the strip each grain belongs to).
 
 A halo is fixed at each neighbour-list build and refreshed every step in between, so it
 travels in two kinds of rows:
@@ -93,3 +94,25 @@ def copy_images(src, shift, row0, pos, vel, angle, spin):
         vel[r, 1] = vel[s, 1]
         angle[r] = angle[s]
         spin[r] = spin[s]
+
+
+@njit(cache=True)
+def strip_of(y, edges):
+    """The strip r with edges[r] <= y < edges[r+1] of each y, clipped to [0, len(edges)-2]
+    (np.searchsorted(edges, y, "right") - 1, clipped, with NaN after every edge), by a
+    bisection per grain: numpy's searchsorted took ~0.3 ms for 28k grains at each build."""
+    last = len(edges) - 2
+    out = np.empty(len(y), np.int64)
+    for k in range(len(y)):
+        v = y[k]
+        lo, hi = 0, len(edges)  # edges[:lo] <= v, edges[hi:] > v
+        if v != v:
+            lo = hi
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if edges[mid] <= v:
+                lo = mid + 1
+            else:
+                hi = mid
+        out[k] = min(max(lo - 1, 0), last)
+    return out

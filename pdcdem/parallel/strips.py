@@ -23,7 +23,7 @@ import numpy as np
 from mpi4py import MPI
 
 from ..state import Grains, Halo
-from .rows import STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, unpack_state
+from .rows import STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, strip_of, unpack_state
 
 
 class DecompositionError(ValueError):
@@ -117,7 +117,7 @@ class Strips:
         return self._edges_moved
 
     def owner(self, y: np.ndarray) -> np.ndarray:
-        return np.clip(np.searchsorted(self.edges, y, side="right") - 1, 0, self.size - 1)
+        return strip_of(y, self.edges)
 
     def apply_box(self, g: Grains, t: float):
         """Fold grains that left the cell back in: x periodic wrap, Lees-Edwards y seam (at a
