@@ -271,13 +271,17 @@ class Strips:
         fields = [received[:, 0].astype(np.int64), received[:, 1], received[:, 2], received[:, 3:5]]
         if self.box.periodic_x:
             L, reach = self.box.length_x, self.reach
-            # owned rows, then received rows: the assembled order the images refer to
-            every = [np.concatenate([own, got]) for own, got in zip((g.gid, g.radius, g.mass, g.pos_ref), fields)]
-            x = every[3][:, 0]
-            src = [np.flatnonzero(x < reach), np.flatnonzero(x >= L - reach)]
-            plan.image_src = np.concatenate(src)
-            plan.image_shift = np.concatenate([np.full(len(src[0]), L), np.full(len(src[1]), -L)])
-            images = [f[plan.image_src] for f in every]
+            # the images' sources as rows of the assembled order (owned rows, then received
+            # ones), picked from the two parts without joining them (a copy of every grain)
+            parts = list(zip((g.gid, g.radius, g.mass, g.pos_ref), fields))
+            x_own, x_got = g.pos_ref[:, 0], fields[3][:, 0]
+            picks = [(np.flatnonzero(x_own < reach), np.flatnonzero(x_got < reach)),
+                     (np.flatnonzero(x_own >= L - reach), np.flatnonzero(x_got >= L - reach))]
+            n_own = len(g)
+            plan.image_src = np.concatenate([k for own, got in picks for k in (own, n_own + got)])
+            n_lo = len(picks[0][0]) + len(picks[0][1])
+            plan.image_shift = np.concatenate([np.full(n_lo, L), np.full(len(plan.image_src) - n_lo, -L)])
+            images = [np.concatenate([a[k] for pick in picks for a, k in zip((own, got), pick)]) for own, got in parts]
             images[3][:, 0] += plan.image_shift
             fields = [np.concatenate([got, img]) for got, img in zip(fields, images)]
         gid, radius, mass, ref = fields
