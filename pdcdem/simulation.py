@@ -373,7 +373,7 @@ class Simulation:
             # surface points are placed by the kernels, for the grains that need them this step
             placed = np.zeros(len(asm), np.uint8)
             dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
-                              asm.points, *self._point_table, placed, start, index, self.law, self.q, self.measure,
+                              asm.points, *self._point_table, placed, owner, index, touching, self.law, self.q, self.measure,
                               self.candidate, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                               g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats,
                               energy)

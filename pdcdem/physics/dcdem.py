@@ -108,13 +108,15 @@ def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out):
 
 @njit(cache=True)
 def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed,
-                      nbr_start, nbr_index, law, q, measure, candidate, dt_hist,
+                      nbr_owner, nbr_index, touching, law, q, measure, candidate, dt_hist,
                       h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
                       force, torque, contact_points, point_force, point_alpha, stats, energy):
     """Add the DCDEM pair forces on each owned grain; write its new per-point history.
 
     contact_points[a] counts A's points in contact. point_force/point_alpha (n_own, Np, ...)
-    receive F_A^i and alpha_A^i when they are not empty (impact diagnostics only).
+    receive F_A^i and alpha_A^i when they are not empty (impact diagnostics only). The lists
+    are read flat, as in dem_pair_forces: a first pass keeps the entries whose grains can
+    touch, in list order (each grain's pairs then still add up in global-id order).
     """
     n_p = points.shape[1]
     record = point_force.shape[0] > 0
@@ -124,144 +126,150 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
     buf_al = np.empty(n_p)
     buf_vn = np.empty(n_p)
     buf_vt = np.empty(n_p)
-    for a in range(n_own):
+    n_touch = 0
+    for s in range(len(nbr_index)):
+        a, b = nbr_owner[s], nbr_index[s]
+        ds_a = 2.0 * math.pi * radius[a] / n_p
+        d2 = (pos[b, 0] - pos[a, 0]) ** 2 + (pos[b, 1] - pos[a, 1]) ** 2
+        # Most listed pairs are near but apart. Points on circles a gap g apart have
+        # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain
+        # whose normal measures dx), so no point of a pair with g >= ds^2 / R_min touches:
+        # skip it before the square root and the placing of points (margin 2 over round-off;
+        # "not beyond", so that a NaN pair is kept).
+        gap_max = radius[a] + radius[b] + ds_a * ds_a / min(radius[a], radius[b])
+        touching[n_touch] = s
+        n_touch += not (d2 >= gap_max * gap_max)
+    for c in range(n_touch):
+        s = touching[c]
+        a, b = nbr_owner[s], nbr_index[s]
         xa, ya = pos[a, 0], pos[a, 1]
         ds_a = 2.0 * math.pi * radius[a] / n_p
-        for s in range(nbr_start[a], nbr_start[a + 1]):
-            b = nbr_index[s]
-            xb, yb = pos[b, 0], pos[b, 1]
-            d2 = (xb - xa) ** 2 + (yb - ya) ** 2
-            # Most listed pairs are near but apart. Points on circles a gap g apart have
-            # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain
-            # whose normal measures dx), so no point of a pair with g >= ds^2 / R_min touches:
-            # skip it before the square root and the placing of points (margin 2 over round-off).
-            gap_max = radius[a] + radius[b] + ds_a * ds_a / min(radius[a], radius[b])
-            if d2 >= gap_max * gap_max:
+        xb, yb = pos[b, 0], pos[b, 1]
+        d2 = (xb - xa) ** 2 + (yb - ya) ** 2
+        d = math.sqrt(d2)
+        overlap = radius[a] + radius[b] - d
+        reach = ds_a
+        if candidate == CANDIDATE_DS_PLUS_OVERLAP and overlap > 0.0:
+            reach += overlap
+        if d >= radius[a] + radius[b] + reach:
+            continue
+        # only the arc of A within R_B + reach of B's centre can find partners
+        psi = half_arc(radius[a], d, radius[b] + reach)
+        if psi < 0.0:
+            continue
+        k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
+        w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
+        # the points read: A's arc, B's window (the per-point arcs lie in it), and the
+        # neighbours either side for the chord normals; all of B without a window
+        if not placed[a]:
+            place_arc(pos, angle, radius, a, table_c, table_s, points, k_lo - 1, k_hi + 1)
+        if not placed[b]:
+            if w_hi >= w_lo:
+                place_arc(pos, angle, radius, b, table_c, table_s, points, w_lo - 1, w_hi + 1)
+            else:
+                place_grain(pos, angle, radius, b, table_c, table_s, points)
+                placed[b] = 1
+        c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+        sum_al = 0.0
+        sum_fx = 0.0
+        sum_fy = 0.0
+        sum_mo = 0.0
+        sum_u = 0.0  # energy ledger terms, weighted like the force
+        sum_p = 0.0
+        sum_r = 0.0
+        sum_s = 0.0
+        n_contact = 0
+        for k in range(k_lo, k_hi + 1):
+            i = k % n_p
+            rix, riy = points[a, i, 0], points[a, i, 1]
+            n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j)
+            if n_j < 0:
+                n_j = partners_on_arc(points, rix, riy, b, xb, yb, radius[b], angle[b], reach, buf_j)
+            if n_j == 0:
                 continue
-            d = math.sqrt(d2)
-            overlap = radius[a] + radius[b] - d
-            reach = ds_a
-            if candidate == CANDIDATE_DS_PLUS_OVERLAP and overlap > 0.0:
-                reach += overlap
-            if d >= radius[a] + radius[b] + reach:
-                continue
-            # only the arc of A within R_B + reach of B's centre can find partners
-            psi = half_arc(radius[a], d, radius[b] + reach)
-            if psi < 0.0:
-                continue
-            k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
-            w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
-            # the points read: A's arc, B's window (the per-point arcs lie in it), and the
-            # neighbours either side for the chord normals; all of B without a window
-            if not placed[a]:
-                place_arc(pos, angle, radius, a, table_c, table_s, points, k_lo - 1, k_hi + 1)
-            if not placed[b]:
-                if w_hi >= w_lo:
-                    place_arc(pos, angle, radius, b, table_c, table_s, points, w_lo - 1, w_hi + 1)
-                else:
-                    place_grain(pos, angle, radius, b, table_c, table_s, points)
-                    placed[b] = 1
-            c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
-            sum_al = 0.0
-            sum_fx = 0.0
-            sum_fy = 0.0
-            sum_mo = 0.0
-            sum_u = 0.0  # energy ledger terms, weighted like the force
-            sum_p = 0.0
-            sum_r = 0.0
-            sum_s = 0.0
-            n_contact = 0
-            for k in range(k_lo, k_hi + 1):
-                i = k % n_p
-                rix, riy = points[a, i, 0], points[a, i, 1]
-                n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j)
-                if n_j < 0:
-                    n_j = partners_on_arc(points, rix, riy, b, xb, yb, radius[b], angle[b], reach, buf_j)
-                if n_j == 0:
+            nix, niy = chord_normal(points, a, i, xa, ya)
+            tix, tiy = -niy, nix
+            vix = vel[a, 0] - spin[a] * (riy - ya)
+            viy = vel[a, 1] + spin[a] * (rix - xa)
+            m = 0
+            al_sum = 0.0
+            vt_sum = 0.0
+            for p in range(n_j):
+                j = buf_j[p]
+                rjx, rjy = points[b, j, 0], points[b, j, 1]
+                njx, njy = chord_normal(points, b, j, xb, yb)
+                dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
+                if dx <= 0.0:
                     continue
-                nix, niy = chord_normal(points, a, i, xa, ya)
-                tix, tiy = -niy, nix
-                vix = vel[a, 0] - spin[a] * (riy - ya)
-                viy = vel[a, 1] + spin[a] * (rix - xa)
-                m = 0
-                al_sum = 0.0
-                vt_sum = 0.0
-                for p in range(n_j):
-                    j = buf_j[p]
-                    rjx, rjy = points[b, j, 0], points[b, j, 1]
-                    njx, njy = chord_normal(points, b, j, xb, yb)
-                    dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
-                    if dx <= 0.0:
-                        continue
-                    # dx/ds_A instead of dx: the scale cancels in every weighted mean and
-                    # keeps alpha clear of underflow at large exponents
-                    al = (abs(nix * njx + niy * njy) * dx / ds_a) ** q
-                    if al <= 0.0:
-                        continue
-                    rvx = vix - (vel[b, 0] - spin[b] * (rjy - yb))
-                    rvy = viy - (vel[b, 1] + spin[b] * (rjx - xb))
-                    buf_dx[m] = dx
-                    buf_al[m] = al
-                    buf_vn[m] = rvx * nix + rvy * niy
-                    buf_vt[m] = rvx * tix + rvy * tiy
-                    al_sum += al
-                    vt_sum += al * buf_vt[m]
-                    m += 1
-                if m == 0:
+                # dx/ds_A instead of dx: the scale cancels in every weighted mean and
+                # keeps alpha clear of underflow at large exponents
+                al = (abs(nix * njx + niy * njy) * dx / ds_a) ** q
+                if al <= 0.0:
                     continue
-                # one tangential spring per (A, i, B), driven by the weighted slip of point i
-                vt_i = vt_sum / al_sum
-                xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], i)
-                xi = xi_old + vt_i * dt_hist
-                fn_i = 0.0
-                ft_i = 0.0
-                u_i = 0.0  # energy ledger sums over the partners
-                p_i = 0.0
-                w_i = 0.0
-                for p in range(m):
-                    fn = normal_force(law, c_n, buf_dx[p], buf_vn[p])
-                    ft, _ = tangential_force(law, c_n, fn, xi, buf_vt[p])  # its own Coulomb cap
-                    fn_i += buf_al[p] * fn
-                    ft_i += buf_al[p] * ft
-                    u_i += buf_al[p] * buf_dx[p] * buf_dx[p]
-                    p_i += buf_al[p] * normal_dashpot_power(law, fn, buf_dx[p], buf_vn[p])
-                    w_i += buf_al[p] * ft * buf_vt[p]
-                fn_i /= al_sum
-                ft_i /= al_sum
-                slides = sliding(law, c_n, fn_i, xi, vt_i)
-                _, xi = tangential_force(law, c_n, fn_i, xi, vt_i)  # slip resets the spring
-                sum_u += al_sum * (0.5 * law[LAW_KT] * xi * xi) + 0.5 * law[LAW_KN] * u_i
-                sum_p += p_i
-                # tangential_loss with the weighted mean of F_t v_t over the partners
-                loss = -w_i * dt_hist - al_sum * 0.5 * law[LAW_KT] * (xi * xi - xi_old * xi_old)
-                if slides:
-                    sum_s += loss
-                else:
-                    sum_r += loss
-                if not store(n_n, n_partner, n_point, n_xi, a, gid[b], i, xi):
-                    stats[ST_OVERFLOW] += 1
-                fx_i = -fn_i * nix + ft_i * tix
-                fy_i = -fn_i * niy + ft_i * tiy
-                sum_al += al_sum
-                sum_fx += al_sum * fx_i
-                sum_fy += al_sum * fy_i
-                sum_mo += al_sum * radius[a] * ft_i  # paper eq. (7): Mo = R_A F_t
-                n_contact += 1
-                if record:
-                    point_force[a, i, 0] += fx_i
-                    point_force[a, i, 1] += fy_i
-                    point_alpha[a, i] += al_sum
-            if n_contact == 0:
+                rvx = vix - (vel[b, 0] - spin[b] * (rjy - yb))
+                rvy = viy - (vel[b, 1] + spin[b] * (rjx - xb))
+                buf_dx[m] = dx
+                buf_al[m] = al
+                buf_vn[m] = rvx * nix + rvy * niy
+                buf_vt[m] = rvx * tix + rvy * tiy
+                al_sum += al
+                vt_sum += al * buf_vt[m]
+                m += 1
+            if m == 0:
                 continue
-            force[a, 0] += sum_fx / sum_al
-            force[a, 1] += sum_fy / sum_al
-            torque[a] += sum_mo / sum_al
-            note_energy(energy, 0.5, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
-            contact_points[a] += n_contact
-            stats[ST_CONTACTS] += 1
-            stats[ST_POINTS] += n_contact
-            stats[ST_MAX_POINTS] = max(stats[ST_MAX_POINTS], n_contact)
-            if overlap > 0.0:
-                note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
-                if overlap > reach:
-                    stats[ST_LOST_CENTRE] += 1
+            # one tangential spring per (A, i, B), driven by the weighted slip of point i
+            vt_i = vt_sum / al_sum
+            xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], i)
+            xi = xi_old + vt_i * dt_hist
+            fn_i = 0.0
+            ft_i = 0.0
+            u_i = 0.0  # energy ledger sums over the partners
+            p_i = 0.0
+            w_i = 0.0
+            for p in range(m):
+                fn = normal_force(law, c_n, buf_dx[p], buf_vn[p])
+                ft, _ = tangential_force(law, c_n, fn, xi, buf_vt[p])  # its own Coulomb cap
+                fn_i += buf_al[p] * fn
+                ft_i += buf_al[p] * ft
+                u_i += buf_al[p] * buf_dx[p] * buf_dx[p]
+                p_i += buf_al[p] * normal_dashpot_power(law, fn, buf_dx[p], buf_vn[p])
+                w_i += buf_al[p] * ft * buf_vt[p]
+            fn_i /= al_sum
+            ft_i /= al_sum
+            slides = sliding(law, c_n, fn_i, xi, vt_i)
+            _, xi = tangential_force(law, c_n, fn_i, xi, vt_i)  # slip resets the spring
+            sum_u += al_sum * (0.5 * law[LAW_KT] * xi * xi) + 0.5 * law[LAW_KN] * u_i
+            sum_p += p_i
+            # tangential_loss with the weighted mean of F_t v_t over the partners
+            loss = -w_i * dt_hist - al_sum * 0.5 * law[LAW_KT] * (xi * xi - xi_old * xi_old)
+            if slides:
+                sum_s += loss
+            else:
+                sum_r += loss
+            if not store(n_n, n_partner, n_point, n_xi, a, gid[b], i, xi):
+                stats[ST_OVERFLOW] += 1
+            fx_i = -fn_i * nix + ft_i * tix
+            fy_i = -fn_i * niy + ft_i * tiy
+            sum_al += al_sum
+            sum_fx += al_sum * fx_i
+            sum_fy += al_sum * fy_i
+            sum_mo += al_sum * radius[a] * ft_i  # paper eq. (7): Mo = R_A F_t
+            n_contact += 1
+            if record:
+                point_force[a, i, 0] += fx_i
+                point_force[a, i, 1] += fy_i
+                point_alpha[a, i] += al_sum
+        if n_contact == 0:
+            continue
+        force[a, 0] += sum_fx / sum_al
+        force[a, 1] += sum_fy / sum_al
+        torque[a] += sum_mo / sum_al
+        note_energy(energy, 0.5, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
+        contact_points[a] += n_contact
+        stats[ST_CONTACTS] += 1
+        stats[ST_POINTS] += n_contact
+        stats[ST_MAX_POINTS] = max(stats[ST_MAX_POINTS], n_contact)
+        if overlap > 0.0:
+            note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
+            if overlap > reach:
+                stats[ST_LOST_CENTRE] += 1
