@@ -1,7 +1,7 @@
 """Benchmark: grain-steps per second of DEM and DCDEM on the shear-cell family, side by side
 with LAMMPS on the same DEM scene, written to docs/bench.md. A measurement, never a test.
 
-    python -m pdcdem bench                    the full table (about 3 min on 2 cores)
+    python -m pdcdem bench                    the full table (about 6 min on 2 cores)
     python -m pdcdem bench --quick            N = 357 and 5712, one repeat and round (a minute)
     python -m pdcdem bench --no-lammps -o -   print the page instead of writing docs/bench.md
 
@@ -36,9 +36,12 @@ ROOT = Path(__file__).resolve().parents[1]
 # name -> (grains.count, domain.length_x, domain.length_y): the area fraction of the paper's cell
 CELLS = {357: (357, 1.0, 1.0), 5712: (5712, 4.0, 4.0), 57120: (57120, 16.0, 10.0)}
 POINTS = (30, 90, 300)
-# grain-steps per timed segment: about a second per segment on one core, and at 57k grains
-# still ~100 DEM steps (~9 list builds; a segment of 2 or 3 builds swung the median by ~15%)
-WORK = {"dem": 6e6, 30: 2e6, 90: 2e6, 300: 1e6}
+# grain-steps per timed segment, the same for every method and LAMMPS: each N's cases then
+# time the same steps of the same flow (the packing's first collisions thin out over the first
+# thousands of steps, so a shorter DCDEM window, as before, was timed in a busier stretch than
+# DEM's and LAMMPS's and the DCDEM/DEM ratios compared different flows); at 57k grains still
+# ~100 steps (~9 list builds; a segment of 2 or 3 builds swung the median by ~15%)
+WORK = 6e6
 SNAPSHOTS = 5  # written after the timed segments to time the output
 # m/s of random grain velocity on top of the linear shear profile: the first collisions within
 # the warm steps instead of after ~1 s of shearing (the packing starts with no contact)
@@ -251,8 +254,7 @@ def _mpiexec() -> list[str]:
 
 
 def measure(py: str, n: int, method: str, points: int | None, ranks: int, repeats: int) -> dict:
-    work = WORK["dem" if method == "dem" else points]
-    steps = max(20, int(work / n))
+    steps = max(20, int(WORK / n))
     warm = max(20, steps // 4)
     cmd = [py, "-m", "pdcdem.bench", "case", "--steps", str(steps), "--warm", str(warm),
            "--repeats", str(repeats)]
@@ -323,7 +325,7 @@ def main(argv=None) -> int:
                     say(f"round {k + 1}: pdcdem {method:5s} Np={np_ or '-':>3} N={n:6d} ranks={ranks}: "
                         f"{_rate(res):.4g} grain-steps/s ({res['contacts_per_grain']:.2f} contacts/grain)")
                 if lmp:
-                    steps = max(20, int(WORK["dem"] / n))
+                    steps = max(20, int(WORK / n))
                     res = run_lammps(lmp, n, ranks, steps, max(20, steps // 4), repeats)
                     lammps.append(res)
                     say(f"round {k + 1}: LAMMPS dem N={n:6d} ranks={ranks}: {_rate(res):.4g} grain-steps/s")
@@ -382,7 +384,9 @@ def render(results, lammps, cold, warm, repeats, rounds, started, loads, lmp) ->
               "are pessimistic and noisier than on an idle machine." if shared else "The machine was otherwise idle."),
            "", "Method: each case is its own process (`mpiexec -n RANKS python -m pdcdem.bench case`). It builds the "
            "scene, runs warm steps (not timed), then "
-           f"{repeats} timed segment(s); the median segment is taken, with the step time of the slowest "
+           f"{repeats} timed segment(s) of {WORK:.0e} grain-steps (the same steps for every method and for "
+           "LAMMPS at a given N, so that every ratio compares the same stretch of the same flow); the median "
+           "segment is taken, with the step time of the slowest "
            f"rank split by `Simulation.timers`. Every case (LAMMPS's too) runs in {rounds} round(s), one after "
            "the other, and the round with the median rate is reported: the same case's timing varies by up to "
            "~30% between runs on this machine. Grains start from the random packing with the linear shear "
