@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from pdcdem.parallel.rows import STATE_WIDTH, pack_state
+from pdcdem.parallel.rows import STATE_WIDTH, pack_state, strip_of
 from pdcdem.parallel.strips import Box, DecompositionError, Strips, balanced_edges
 from pdcdem.state import Grains, Halo
 
@@ -59,6 +59,20 @@ def test_owner_of_heights():
     s = Strips(FakeComm(0, 4), WALLS, 0.1)
     y = np.array([0.0, 0.2499, 0.25, 0.6, 0.9999, 1.0])
     assert s.owner(y).tolist() == [0, 0, 1, 2, 3, 3]
+
+
+@pytest.mark.parametrize("n_strips", [1, 2, 3, 8])
+def test_strip_of_is_the_clipped_searchsorted(n_strips):
+    """The bisection owner is numpy's searchsorted(edges, y, "right") - 1 clipped to the strips,
+    on the edges themselves, outside them, at +-inf, and for NaN (after every edge)."""
+    rng = np.random.default_rng(n_strips)
+    edges = np.sort(rng.random(n_strips + 1))
+    if n_strips > 1:
+        edges[0], edges[-1] = -np.inf, np.inf  # as Strips.set_edges makes them
+    y = np.concatenate([rng.random(500) * 1.4 - 0.2, edges, [np.nan, np.inf, -np.inf, 0.0, -0.0]])
+    want = np.clip(np.searchsorted(edges, y, side="right") - 1, 0, n_strips - 1)
+    assert np.array_equal(strip_of(y, edges), want)
+    assert np.array_equal(strip_of(np.c_[y, y][:, 1], edges), want)  # a strided column, as owner() gets
 
 
 def test_balanced_edges_split_work_evenly():
