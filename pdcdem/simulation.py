@@ -33,7 +33,8 @@ from .physics.integrate import kick_correct, kick_drift, kick_factors, predict
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
-from .physics.walls import dcdem_wall_forces, dem_wall_forces
+from .physics.neighbours import entry_owners, max_displacement, neighbour_lists, spatial_order
+from .physics.walls import dcdem_wall_forces, dem_wall_forces, wall_candidates
 from .scene import Scene, SceneError
 from .state import Assembled, Grains, resized
 
@@ -240,7 +241,6 @@ class Simulation:
             return True
         moved, self._moved_next = self._moved_next, None
         if moved is None:
-            from .physics.neighbours import max_displacement
             g = self.grains
             moved = self.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
         seam = abs(self.box.le_velocity) * (self.t - self.t_build) if self.strips.ring else 0.0
@@ -264,7 +264,6 @@ class Simulation:
         neighbours sit close in memory: the kernels' reads of a neighbour then mostly hit the
         cache (at 57k DEM grains the contact kernel and list build are ~1.5x faster sorted).
         Forces are summed in global-id order, so the order of the rows changes no result."""
-        from .physics.neighbours import spatial_order
         g = self.grains
         self._sorted_at = self.step_count
         if len(g) > 1:
@@ -273,7 +272,6 @@ class Simulation:
     def _build(self, step: int):
         """Halo and neighbour lists for the positions at the build of `step` (pos_ref), into
         new assembled arrays; a restart calls it with the checkpoint's last build."""
-        from .physics.neighbours import neighbour_lists
         g = self.grains
         self.build_step, self.t_build = step, step * self.dt
         self.plan, halo, halo_ref = self.strips.build_halo(g, self.t_build)
@@ -282,7 +280,6 @@ class Simulation:
         self._kick = kick_factors(0.5 * self.dt if self.verlet else self.dt, g.mass, g.inertia)
         self.asm = Assembled.around(g, halo)
         if len(self.walls):
-            from .physics.walls import wall_candidates
             self.wall_near = wall_candidates(g.pos_ref, g.radius, self.walls, self.skin)
         self.lists = None
         if len(g):
@@ -295,8 +292,8 @@ class Simulation:
     @staticmethod
     def pair_lists(lists):
         """(start, index, owner, touching) from neighbour_lists' (start, index): the owner of
-        each entry and a buffer for the entries in contact (the DEM kernel's flat pass)."""
-        from .physics.neighbours import entry_owners
+        each entry and a buffer for the entries that may touch (the pair kernels read the
+        lists flat)."""
         start, index = lists
         return start, index, entry_owners(start), np.empty(len(index), np.int64)
 
@@ -366,15 +363,15 @@ class Simulation:
         if self.dcdem or len(self.contact_points) != n_own:  # DEM leaves it zero
             self.contact_points = np.zeros(n_own, np.int64)
         if n_own:
-            start, index, owner, touching = self.lists
+            _, index, owner, touching = self.lists
         t1 = time.perf_counter()
         if n_own and self.dcdem:
             self.point_force, self.point_alpha = self._point_buffers(n_own)
             # surface points are placed by the kernels, for the grains that need them this step
             placed = np.zeros(len(asm), np.uint8)
             dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
-                              asm.points, *self._point_table, placed, owner, index, touching, self.law, self.q, self.measure,
-                              self.candidate, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
+                              asm.points, *self._point_table, placed, owner, index, touching, self.law, self.q,
+                              self.measure, self.candidate, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
                               g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats,
                               energy)
             if len(self.walls):
