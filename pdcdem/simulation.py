@@ -24,9 +24,7 @@ from . import initial
 from .analysis.energy import EnergyLedger
 from .parallel.strips import Box, Strips
 from .physics import history
-from .physics.dcdem import dcdem_pair_forces
-from .physics.dem import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE,
-                          dem_pair_forces)
+from .physics.dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE
 from .physics.guard import (GF_ALARM, GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP,
                            GF_STOP, GUARD_FLAGS, guard_pass)
 from .physics.integrate import kick_correct, kick_drift, kick_factors, predict
@@ -34,7 +32,6 @@ from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
 from .physics.neighbours import entry_owners, max_displacement, neighbour_lists, spatial_order
-from .physics.walls import dcdem_wall_forces, dem_wall_forces, wall_candidates
 from .scene import Scene, SceneError
 from .state import Assembled, Grains, resized
 
@@ -85,6 +82,7 @@ class Simulation:
         k_t = c.k_t if c.k_t is not None else c.k_n * 2 * (1 - c.poisson) / (2 - c.poisson)
         ct_ratio = c.damping_t_ratio if c.damping_t_ratio is not None else math.sqrt(k_t / c.k_n)
         self.law = make_law(c.k_n, c.e_n, c.mu, k_t, ct_ratio, c.clip_tensile)
+        self._kernel = self._force_kernel(scene)
         self.q = float(scene["dcdem.weight_exponent"])
         self.measure = ("paper", "partner", "symmetric").index(scene["dcdem.overlap_measure"])
         self.candidate = ("ds", "ds_plus_overlap").index(scene["dcdem.candidate_radius"])
@@ -139,6 +137,19 @@ class Simulation:
         self.add_recorder(self.ledger)
 
     # ---- assembly from the scene
+    def _force_kernel(self, scene):
+        """The one force kernel a step calls: the method's pair kernel, or with walls the
+        kernel of pairs and walls together (physics/walls.py). Imported, so compiled, only
+        for the scenes that declare them."""
+        if scene["domain.y_boundary"] == "walls":
+            from .physics import walls
+            return walls.dcdem_forces if self.dcdem else walls.dem_forces
+        if self.dcdem:
+            from .physics.dcdem import dcdem_pair_forces
+            return dcdem_pair_forces
+        from .physics.dem import dem_pair_forces
+        return dem_pair_forces
+
     def _initial_state(self):
         s = self.scene
         if s["initial.kind"] == "impact_pair":
@@ -279,7 +290,8 @@ class Simulation:
         # the rows are fixed until the next build: the kicks' h/m and h/J per grain now
         self._kick = kick_factors(0.5 * self.dt if self.verlet else self.dt, g.mass, g.inertia)
         self.asm = Assembled.around(g, halo)
-        if len(self.walls):
+        if len(self.walls):  # the owned grains the wall kernels loop over
+            from .physics.walls import wall_candidates
             self.wall_near = wall_candidates(g.pos_ref, g.radius, self.walls, self.skin)
         self.lists = None
         if len(g):
@@ -369,26 +381,24 @@ class Simulation:
             self.point_force, self.point_alpha = self._point_buffers(n_own)
             # surface points are placed by the kernels, for the grains that need them this step
             placed = np.zeros(len(asm), np.uint8)
-            dcdem_pair_forces(n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid,
-                              asm.points, *self._point_table, placed, owner, index, touching, self.law, self.q,
-                              self.measure, self.candidate, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                              g.force, g.torque, self.contact_points, self.point_force, self.point_alpha, stats,
-                              energy)
+            grains = (n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid, asm.points,
+                      *self._point_table, placed, owner, index, touching)
+            springs = (dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new, g.force, g.torque, self.contact_points,
+                       self.point_force, self.point_alpha)
+            method = (self.law, self.q, self.measure, self.candidate)
             if len(self.walls):
-                dcdem_wall_forces(self.wall_near, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.gid, g.points,
-                                  *self._point_table, placed, self.walls, self.law, self.q, dt_hist,
-                                  g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                                  g.force, g.torque, self.contact_points, self.wall_force, stats, energy)
+                self._kernel(*grains, self.wall_near, self.walls, *method, *springs, self.wall_force, stats, energy)
+            else:
+                self._kernel(*grains, *method, *springs, stats, energy)
         elif n_own:
             # the energy of the springs of contacts that ended this step goes to the ledger in
-            # both kernels (history.note_dropped)
-            dem_pair_forces(n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, owner, index,
-                            touching, self.law, dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                            g.force, g.torque, stats, energy)
+            # both the pair and the wall kernel (history.note_dropped)
+            grains = (n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, owner, index, touching)
+            springs = (dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new, g.force, g.torque)
             if len(self.walls):
-                dem_wall_forces(self.wall_near, g.pos, g.vel, g.spin, g.radius, g.mass, g.gid, self.walls, self.law,
-                                dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new,
-                                g.force, g.torque, self.wall_force, stats, energy)
+                self._kernel(*grains, self.wall_near, self.walls, self.law, *springs, self.wall_force, stats, energy)
+            else:
+                self._kernel(*grains, self.law, *springs, stats, energy)
         old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists

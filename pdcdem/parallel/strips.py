@@ -351,6 +351,15 @@ class Strips:
         current dX(t) and with the velocity jump, then the periodic x images. One
         non-blocking exchange of state rows with each neighbour strip."""
         t0 = MPI.Wtime()
+        if plan.sends or plan.recvs:  # none on one rank with walls: x images only
+            self._refresh_strips(plan, asm, t)
+        copy_images(plan.image_src, plan.image_shift, len(asm) - len(plan.image_src),
+                    asm.pos, asm.vel, asm.angle, asm.spin)
+        self.halo_seconds += MPI.Wtime() - t0
+
+    def _refresh_strips(self, plan: "HaloPlan", asm, t: float):
+        """The copies from the neighbour strips (and through a one-rank ring's seam, from this
+        strip itself): one non-blocking exchange with each neighbour."""
         sent, requests = {}, []
         for direction, dest, seam, sel, wrap, buf in plan.sends:
             dx, dy, du = self._seam_move(direction, t, plan.t_build) if seam else (0.0, 0.0, 0.0)
@@ -366,9 +375,6 @@ class Strips:
         self.wait_seconds += MPI.Wtime() - t1
         for direction, source, row, buf in plan.recvs:
             unpack_state(sent[direction] if source == self.rank else buf, row, asm.pos, asm.vel, asm.angle, asm.spin)
-        copy_images(plan.image_src, plan.image_shift, len(asm) - len(plan.image_src),
-                    asm.pos, asm.vel, asm.angle, asm.spin)
-        self.halo_seconds += MPI.Wtime() - t0
 
     # ---- collective helpers (every scheduling decision must be the same on all ranks)
     def sum(self, values) -> np.ndarray:

@@ -8,7 +8,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .dem import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, note_overlap
+from .dcdem import dcdem_pair_forces
+from .dem import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, dem_pair_forces, note_overlap
 from .ledger import EN_WALL_POWER, exact_add, note_energy
 from .history import note_dropped, recall, store
 from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, sliding, tangential_force,
@@ -151,3 +152,33 @@ def dcdem_wall_forces(near, pos, vel, angle, spin, radius, mass, gid, points, ta
             stats[ST_POINTS] += n_contact
             if radius[a] - lever > 0.0:
                 note_overlap(stats, radius[a] - lever, radius[a], gid[a])
+
+
+# One kernel call a step for the pairs and the walls together: numba checks every argument of
+# a call (~1.5 us for a pair kernel's ~25), a tenth of a 357-grain step. No walls: `walls`
+# (0, 3) and `near` empty.
+
+@njit(cache=True)
+def dem_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_index, touching, near, walls, law, dt_hist,
+               h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi, force, torque, wall_force, stats, energy):
+    """dem_pair_forces, then dem_wall_forces for the grains `near` a wall."""
+    dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_index, touching, law, dt_hist,
+                    h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi, force, torque, stats, energy)
+    dem_wall_forces(near, pos, vel, spin, radius, mass, gid, walls, law, dt_hist,
+                    h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi, force, torque, wall_force, stats,
+                    energy)
+
+
+@njit(cache=True)
+def dcdem_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed,
+                 nbr_owner, nbr_index, touching, near, walls, law, q, measure, candidate, dt_hist,
+                 h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                 force, torque, contact_points, point_force, point_alpha, wall_force, stats, energy):
+    """dcdem_pair_forces, then dcdem_wall_forces for the grains `near` a wall."""
+    dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed,
+                      nbr_owner, nbr_index, touching, law, q, measure, candidate, dt_hist,
+                      h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                      force, torque, contact_points, point_force, point_alpha, stats, energy)
+    dcdem_wall_forces(near, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed, walls,
+                      law, q, dt_hist, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
+                      force, torque, contact_points, wall_force, stats, energy)
