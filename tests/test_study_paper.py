@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-# The quick study runs ~20 impacts and 2 x 10 s of shear cell on 2 ranks: a few minutes on an
+# The quick study runs ~20 impacts and 2 x 10 s of shear cell, two at a time: a few minutes on an
 # idle machine, but it was seen to take 15 min on a shared one; a slow machine should not fail it.
 pytestmark = pytest.mark.timeout(2400)
 

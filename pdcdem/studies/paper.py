@@ -7,7 +7,8 @@ Runs, each a `pdcdem run` command line (listed in the report), read back from it
   again with the surface forces saved at the time of maximum overlap (points in contact);
 - normal impact: DEM and DCDEM at Np = 50, 300, 900 (Fig. 10), effective stiffness;
 - soft oblique impact, theta = 20 deg, k_n = 0.5 MN/m (Fig. 14);
-- shear cell, DEM and DCDEM (Np = 90) on 2 ranks, with binned profiles (Figs. 12-13).
+- shear cell, DEM and DCDEM (Np = 90), one rank each and side by side, with binned profiles
+  (Figs. 12-13).
 Every parameter comes from the built-in scenes; the study only sets the method, Np, run
 lengths and what is recorded. The impacts are the same in every plan (a few seconds); the
 plans differ in the length of the shear-cell runs.
@@ -101,8 +102,11 @@ def peak_runs(first: dict[str, dict]) -> list[Run]:
 def shear_runs(plan: Plan) -> list[Run]:
     common = {"time.t_end": plan.shear_time, "output.profiles": True, "output.profile_window": plan.window,
               "output.snapshot_every": plan.snapshot_every, "output.progress": False}
-    return [Run("shear_dcdem", "shear_cell", dict(common), ranks=2),
-            Run("shear_dem", "shear_cell", dict(common, **{"scene.method": "dem"}), ranks=2)]
+    # one rank each, the two side by side: 357 grains run faster on one rank than on two
+    # (docs/bench.md: for so few grains the halo exchange and the guard's reduction cost more
+    # than half the work saves), and the result is the same bits on any number of ranks
+    return [Run("shear_dcdem", "shear_cell", dict(common)),
+            Run("shear_dem", "shear_cell", dict(common, **{"scene.method": "dem"}))]
 
 
 # -------------------------------------------------------------------------------- analysis
@@ -686,7 +690,7 @@ def main(args) -> int:
         cores = max(1, min(2, os.cpu_count() or 1))
         execute(impact_runs(), cores)
         execute(peak_runs(runs), cores)
-        execute(shear_runs(plan))
+        execute(shear_runs(plan), cores)
         manifest["wall"] = sum(e["wall"] for e in manifest["runs"].values())
         manifest["finished"] = now()
         manifest_path.write_text(json.dumps(manifest, indent=1))

@@ -71,7 +71,8 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                  ("plan", f"**{plan.name}**: {plan.note}"),
                  ("impacts", "to the scene's t_end at 200 steps per collision (the same in every plan)"),
                  ("shear cell", f"{sh['dcdem']['t_end']:.4g} s of simulated time each for DCDEM and DEM on "
-                                f"{sh['dcdem']['ranks']} ranks, profiles averaged over the last {plan.average:g} s "
+                                f"{sh['dcdem']['ranks']} rank{'s' * (sh['dcdem']['ranks'] > 1)} each, profiles "
+                                f"averaged over the last {plan.average:g} s "
                                 f"({sh['dcdem']['windows']} windows of {plan.window:g} s)" if sh else "not run"),
              ]), ""]
     if not full:
@@ -187,7 +188,8 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                   f"Scene `shear_cell`: {d['grains']} grains, R = {runs['shear_dem']['scene']['grains']['radius']:g} m "
                   f"(solid fraction {d['solid_fraction_cell']:.3f}, not the paper's 0.5: SPEC 6), walls at -0.5 and "
                   f"+0.5 m/s, e_n = 0.8, mu = 0.5, k_n = 0.5 MN/m, dt = {d['dt']:.3g} s (15 steps per collision), "
-                  f"{d['ranks']} MPI ranks, start from the linear velocity profile. Each run: {d['t_end']:.4g} s "
+                  f"{d['ranks']} MPI rank{'s' * (d['ranks'] > 1)} each, start from the linear velocity profile. "
+                  f"Each run: {d['t_end']:.4g} s "
                   f"(the paper: 400 s). Profiles: {len(d['y'])} bins, a sample every "
                   f"{runs['shear_dem']['scene']['output']['profile_every']:g} s, written every {plan.window:g} s; "
                   f"shown: the mean of the {d['windows']} windows in the last {plan.average:g} s "
