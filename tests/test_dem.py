@@ -105,3 +105,16 @@ def test_full_sliding_oblique_impact_rigid_limit(e_n):
     assert abs(s["spin_1"]) == pytest.approx(expected_spin, rel=1e-2)
     assert abs(s["spin_2"]) == pytest.approx(expected_spin, rel=1e-2)
     assert abs(s["tangential_velocity_change"]) == pytest.approx(mu * (1 + e) * v_n, rel=1e-2)
+
+
+def test_wall_candidates_are_the_grains_within_reach_of_a_wall():
+    """The grains the wall kernels loop over: within R + skin of either wall, ascending."""
+    from pdcdem.physics.walls import wall_candidates
+    rng = np.random.default_rng(5)
+    pos = rng.random((200, 2))
+    radius = 0.01 + 0.02 * rng.random(200)
+    walls = np.array([[0.0, 1.0, -0.5], [1.0, -1.0, 0.5]])
+    skin = 0.005
+    want = np.flatnonzero((pos[:, 1] < radius + skin) | ((pos[:, 1] - 1.0) * -1.0 < radius + skin))
+    assert np.array_equal(wall_candidates(pos, radius, walls, skin), want) and len(want) > 5
+    assert len(wall_candidates(pos, radius, np.zeros((0, 3)), skin)) == 0

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from pdcdem.parallel.rows import STATE_WIDTH, pack_state, strip_of
+from pdcdem.parallel.rows import STATE_WIDTH, pack_state, strip_of, x_images
 from pdcdem.parallel.strips import Box, DecompositionError, Strips, balanced_edges
 from pdcdem.state import Grains, Halo
 
@@ -203,6 +203,24 @@ def test_walls_one_rank_halo_is_x_images_only():
     g = _grains([[0.01, 0.01], [0.5, 0.97], [0.99, 0.5]], np.zeros((3, 2)))
     _, _, h = _halo(s, g, 0.0, 0.0)
     assert sorted(zip(h.gid.tolist(), np.round(h.pos[:, 0], 9).tolist())) == [(0, 1.01), (2, -0.01)]
+
+
+def test_x_images_are_the_rows_near_the_seam_in_assembled_order():
+    """x_images gives, for the owned rows and then the received ones, those within reach of
+    x = 0 moved by +L, then those within reach of x = L moved by -L, each part in row order."""
+    rng = np.random.default_rng(3)
+    length, reach, n_own, n_got = 1.0, 0.1, 40, 15
+    own = [np.arange(n_own), rng.random(n_own), rng.random(n_own), rng.random((n_own, 2))]
+    got = [100 + np.arange(n_got), rng.random(n_got), rng.random(n_got), rng.random((n_got, 2))]
+    src, shift, *images = x_images(*own, *got, length, reach)
+    every = [np.concatenate([a, b]) for a, b in zip(own, got)]
+    x = every[3][:, 0]
+    want = np.concatenate([np.flatnonzero(x < reach), np.flatnonzero(x >= length - reach)])
+    assert np.array_equal(src, want) and len(want) > 4
+    assert np.array_equal(shift, np.where(x[want] < reach, length, -length))
+    for got_field, field in zip(images[:3], every[:3]):
+        assert np.array_equal(got_field, field[want])
+    assert np.array_equal(images[3], every[3][want] + np.c_[shift, np.zeros(len(want))])
 
 
 def test_state_rows_are_exact_copies():

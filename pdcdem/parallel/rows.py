@@ -97,6 +97,43 @@ def copy_images(src, shift, row0, pos, vel, angle, spin):
 
 
 @njit(cache=True)
+def x_images(gid, radius, mass, pos_ref, r_gid, r_radius, r_mass, r_pos_ref, length, reach):
+    """The periodic x images fixed at a build, of the owned rows and then the received ones
+    (the assembled order): first those within reach of x = 0 (moved by +L), then those within
+    reach of x = L (moved by -L), each part in row order. Returns (src: their assembled rows,
+    shift, and the images' gid, radius, mass and pos_ref). One pass per side instead of some
+    twenty numpy calls, which were most of a list build's halo part at 357 grains."""
+    n_own = len(gid)
+    n_all = n_own + len(r_gid)
+    count = 0
+    for r in range(n_all):
+        x = pos_ref[r, 0] if r < n_own else r_pos_ref[r - n_own, 0]
+        count += (x < reach) + (x >= length - reach)
+    src = np.empty(count, np.int64)
+    shift = np.empty(count)
+    out_gid = np.empty(count, np.int64)
+    out_radius = np.empty(count)
+    out_mass = np.empty(count)
+    out_ref = np.empty((count, 2))
+    k = 0
+    for side in range(2):
+        for r in range(n_all):
+            own = r < n_own
+            q = r if own else r - n_own
+            x = pos_ref[q, 0] if own else r_pos_ref[q, 0]
+            if (x < reach) if side == 0 else (x >= length - reach):
+                src[k] = r
+                shift[k] = length if side == 0 else -length
+                out_gid[k] = gid[q] if own else r_gid[q]
+                out_radius[k] = radius[q] if own else r_radius[q]
+                out_mass[k] = mass[q] if own else r_mass[q]
+                out_ref[k, 0] = x + shift[k]
+                out_ref[k, 1] = pos_ref[q, 1] if own else r_pos_ref[q, 1]
+                k += 1
+    return src, shift, out_gid, out_radius, out_mass, out_ref
+
+
+@njit(cache=True)
 def strip_of(y, edges):
     """The strip r with edges[r] <= y < edges[r+1] of each y, clipped to [0, len(edges)-2]
     (np.searchsorted(edges, y, "right") - 1, clipped, with NaN after every edge), by a

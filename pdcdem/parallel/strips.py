@@ -23,7 +23,8 @@ import numpy as np
 from mpi4py import MPI
 
 from ..state import Grains, Halo
-from .rows import STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, strip_of, unpack_state
+from .rows import (STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, strip_of, unpack_state,
+                   x_images)
 
 
 class DecompositionError(ValueError):
@@ -270,19 +271,8 @@ class Strips:
         received = self._build_y(g, plan) if (self.ring or self.size > 1) else np.empty((0, STATIC_WIDTH))
         fields = [received[:, 0].astype(np.int64), received[:, 1], received[:, 2], received[:, 3:5]]
         if self.box.periodic_x:
-            L, reach = self.box.length_x, self.reach
-            # the images' sources as rows of the assembled order (owned rows, then received
-            # ones), picked from the two parts without joining them (a copy of every grain)
-            parts = list(zip((g.gid, g.radius, g.mass, g.pos_ref), fields))
-            x_own, x_got = g.pos_ref[:, 0], fields[3][:, 0]
-            picks = [(np.flatnonzero(x_own < reach), np.flatnonzero(x_got < reach)),
-                     (np.flatnonzero(x_own >= L - reach), np.flatnonzero(x_got >= L - reach))]
-            n_own = len(g)
-            plan.image_src = np.concatenate([k for own, got in picks for k in (own, n_own + got)])
-            n_lo = len(picks[0][0]) + len(picks[0][1])
-            plan.image_shift = np.concatenate([np.full(n_lo, L), np.full(len(plan.image_src) - n_lo, -L)])
-            images = [np.concatenate([a[k] for pick in picks for a, k in zip((own, got), pick)]) for own, got in parts]
-            images[3][:, 0] += plan.image_shift
+            plan.image_src, plan.image_shift, *images = x_images(g.gid, g.radius, g.mass, g.pos_ref, *fields,
+                                                                 self.box.length_x, self.reach)
             fields = [np.concatenate([got, img]) for got, img in zip(fields, images)]
         gid, radius, mass, ref = fields
         plan.n_halo = len(gid)

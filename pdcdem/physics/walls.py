@@ -17,13 +17,20 @@ from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force,
 from .surface import arc_range, place_grain
 
 
+@njit(cache=True)
 def wall_candidates(pos_ref, radius, walls, skin):
-    """The owned grains that may touch a wall before the next list build: a grain moves less
-    than half the skin between builds (a wall kernel then loops over these, not all grains)."""
-    near = np.zeros(len(pos_ref), bool)
-    for y_w, side, _ in walls:
-        near |= (pos_ref[:, 1] - y_w) * side < radius + skin
-    return np.flatnonzero(near)
+    """The owned grains that may touch a wall before the next list build, ascending: a grain
+    moves less than half the skin between builds (a wall kernel then loops over these, not
+    all grains)."""
+    near = np.empty(len(pos_ref), np.int64)
+    m = 0
+    for a in range(len(pos_ref)):
+        for w in range(walls.shape[0]):
+            if (pos_ref[a, 1] - walls[w, 0]) * walls[w, 1] < radius[a] + skin:
+                near[m] = a
+                m += 1
+                break
+    return near[:m].copy()
 
 
 @njit(cache=True)
