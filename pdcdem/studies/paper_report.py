@@ -234,10 +234,10 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
               + (f"(this run: {wall / 60:.1f} min)" if not full else "") + "; a test "
               "(`tests/test_study_paper.py`) runs it and checks that the numbers are finite and the CSVs parse.",
               f"- `python -m pdcdem study paper` (`./run paper`): the full plan, {PLANS['full'].note}; "
-              + (f"this run took {wall / 3600:.1f} h. " if full else
+              + (f"this run's runs took {wall / 60:.1f} min, summed (two run at a time). " if full else
                  f"at this run's speed (shear cell: DCDEM {_speed(runs, manifest, 'shear_dcdem'):.3g}, DEM "
                  f"{_speed(runs, manifest, 'shear_dem'):.3g} simulated s per wall s) it would take "
-                 f"{_full_estimate(runs, manifest) / 3600:.1f} h. ")
+                 f"{_full_estimate(runs, manifest) / 60:.0f} min of runs. ")
               + "Almost all of it is the DCDEM shear cell; timings depend on other work on the machine. "
               "`--shear-time`, `--average` and `--window` change the shear-cell lengths; `--reuse` remakes the "
               "report from the run files.",
