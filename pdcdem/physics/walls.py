@@ -161,9 +161,8 @@ def dcdem_wall_forces(near, pos, vel, angle, spin, radius, mass, gid, points, ta
                 note_overlap(stats, radius[a] - lever, radius[a], gid[a])
 
 
-# One kernel call a step for the pairs and the walls together: numba checks every argument of
-# a call (~1.5 us for a pair kernel's ~25), a tenth of a 357-grain step. No walls: `walls`
-# (0, 3) and `near` empty.
+# One kernel call a step for the pairs and the walls together, in scenes with walls: numba
+# checks every argument of a call (~1.5 us for a pair kernel's ~25), a tenth of a 357-grain step.
 
 @njit(cache=True)
 def dem_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_index, touching, near, walls, law, dt_hist,
