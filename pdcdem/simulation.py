@@ -139,8 +139,9 @@ class Simulation:
     # ---- assembly from the scene
     def _force_kernel(self, scene):
         """The one force kernel a step calls: the method's pair kernel, or with walls the
-        kernel of pairs and walls together (physics/walls.py). Imported, so compiled, only
-        for the scenes that declare them."""
+        kernel of pairs and walls together (physics/walls.py). Only that kernel compiles (numba
+        compiles on the first call); the wall module is imported only by scenes with walls, and
+        the DCDEM module by DCDEM scenes and by walls.py, which holds the DCDEM wall kernels."""
         if scene["domain.y_boundary"] == "walls":
             from .physics import walls
             return walls.dcdem_forces if self.dcdem else walls.dem_forces
