@@ -10,7 +10,8 @@ def _kernel_cache_dir() -> str:
     # numba's cache notices edits of a kernel's own file but not of the helpers it inlines
     # from other files, so the cache folder is keyed by a hash of all kernel sources.
     digest = hashlib.sha1()
-    for src in sorted((Path(__file__).parent / "physics").glob("*.py")):
+    here = Path(__file__).parent
+    for src in sorted([*(here / "physics").glob("*.py"), *(here / "contact").glob("*.py")]):
         digest.update(src.read_bytes())
     base = os.environ.get("PDCDEM_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"), "pdcdem")

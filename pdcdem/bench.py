@@ -79,7 +79,7 @@ def run_case(args) -> dict | None:
 
     from . import scene as scn
     from .io.h5md import Output, Snapshots
-    from .physics.dem import ST_CONTACTS
+    from .physics.bundles import ST_CONTACTS
     from .simulation import Simulation
 
     comm = MPI.COMM_WORLD
@@ -147,7 +147,7 @@ def lammps_inputs(folder: Path, n: int, steps: int, warm: int, repeats: int) -> 
 
     from . import initial
     from . import scene as scn
-    from .physics.law import damping_beta
+    from .contact import damping_beta
     from .simulation import contact_time
 
     s = scn.load("shear_cell", _scene_overrides(n, "dem", None))

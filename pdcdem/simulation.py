@@ -23,17 +23,17 @@ import numpy as np
 from . import initial
 from .analysis.energy import EnergyLedger
 from .parallel.strips import Box, Strips
-from .physics import history
-from .physics.dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE
+from .forces import ContactForces
+from .physics.bundles import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE
 from .physics.guard import (GF_ALARM, GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP,
                            GF_STOP, GUARD_FLAGS, guard_pass)
 from .physics.integrate import kick_correct, kick_drift, kick_factors, predict
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
-from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
+from .contact import damping_beta
 from .physics.neighbours import entry_owners, max_displacement, neighbour_lists, spatial_order
 from .scene import Scene, SceneError
-from .state import Assembled, Grains, resized
+from .state import Assembled, Grains
 
 # Test hook only: "RANK:STEP:nan|raise" makes one rank go bad at one step (a grain's velocity
 # becomes NaN, or an exception), because no scene input fails on a single rank; the failure
@@ -75,17 +75,8 @@ class Simulation:
                              f"not resolved and the pair forces are meaningless; use dcdem.points >= {MIN_POINTS} "
                              "(the paper uses 30 to 900)")
         self.slots = scene["dcdem.history_slots"] if self.dcdem else 16
-        if self.dcdem:
-            from .physics.surface import point_table
-            self._point_table = point_table(self.n_points)  # the kernels place the points from it
-        c = scene.contact
-        k_t = c.k_t if c.k_t is not None else c.k_n * 2 * (1 - c.poisson) / (2 - c.poisson)
-        ct_ratio = c.damping_t_ratio if c.damping_t_ratio is not None else math.sqrt(k_t / c.k_n)
-        self.law = make_law(c.k_n, c.e_n, c.mu, k_t, ct_ratio, c.clip_tensile)
-        self._kernel = self._force_kernel(scene)
-        self.q = float(scene["dcdem.weight_exponent"])
-        self.measure = ("paper", "partner", "symmetric").index(scene["dcdem.overlap_measure"])
-        self.candidate = ("ds", "ds_plus_overlap").index(scene["dcdem.candidate_radius"])
+        self.forces = ContactForces(scene, self.n_points, self.slots)
+        self.law = self.forces.law
 
         pos, vel, radius = self._initial_state()
         mass, inertia = initial.grain_mass(scene, radius)
@@ -96,9 +87,8 @@ class Simulation:
 
         self.box = self._box(pos)
         r_max = float(radius.max())
-        ds_max = 2 * math.pi * r_max / self.n_points if self.dcdem else 0.0
         # largest centre distance at which two grains interact, plus the candidate search
-        self.margin = ds_max * (2.0 if self.candidate else 1.0)
+        self.margin = self.forces.margin(r_max)
         self.reach = 2.0 * r_max + self.margin + 1e-12
         skin = scene["neighbours.skin"]
         self.skin = float(SKIN_RADII * radius.min() if skin is None else skin)
@@ -137,20 +127,6 @@ class Simulation:
         self.add_recorder(self.ledger)
 
     # ---- assembly from the scene
-    def _force_kernel(self, scene):
-        """The one force kernel a step calls: the method's pair kernel, or with walls the
-        kernel of pairs and walls together (physics/walls.py). Only that kernel compiles (numba
-        compiles on the first call); the wall module is imported only by scenes with walls, and
-        the DCDEM module by DCDEM scenes and by walls.py, which holds the DCDEM wall kernels."""
-        if scene["domain.y_boundary"] == "walls":
-            from .physics import walls
-            return walls.dcdem_forces if self.dcdem else walls.dem_forces
-        if self.dcdem:
-            from .physics.dcdem import dcdem_pair_forces
-            return dcdem_pair_forces
-        from .physics.dem import dem_pair_forces
-        return dem_pair_forces
-
     def _initial_state(self):
         s = self.scene
         if s["initial.kind"] == "impact_pair":
@@ -199,7 +175,7 @@ class Simulation:
             return dt
         k = int(np.argmin(mass))
         grain = (float(radius[k]), float(mass[k]), float(inertia[k]))
-        law = dict(k_n=c.k_n, k_t=float(self.law[LAW_KT]), e_n=c.e_n, ct_ratio=float(self.law[LAW_CT_RATIO]))
+        law = dict(k_n=c.k_n, k_t=self.law.k_t, e_n=c.e_n, ct_ratio=self.law.ct_ratio)
         integrator = s["time.integrator"]
         lasting = len(mass) > 2 or s["domain.y_boundary"] == "walls"
         sticking = lasting and c.mu > 0
@@ -363,71 +339,14 @@ class Simulation:
         return np.empty((n, 2)), np.empty(n)
 
     def compute_forces(self, dt_hist: float):
+        """The contact forces of the current state (forces.py), with dt_hist the step over
+        which the tangential springs advance (0 at a start: no slip yet)."""
         t0 = time.perf_counter()
-        g, asm = self.grains, self.asm
-        n_own = len(g)
-        if self.dcdem:  # the DEM pair kernel writes every owned grain's force and torque
-            g.force[:] = 0.0
-            g.torque[:] = 0.0
-        self.wall_force[:] = 0.0
-        stats = np.zeros(STATS_SIZE)
-        energy = accumulator()
-        new = self._fresh_history(n_own)
-        if self.dcdem or len(self.contact_points) != n_own:  # DEM leaves it zero
-            self.contact_points = np.zeros(n_own, np.int64)
-        if n_own:
-            _, index, owner, touching = self.lists
-        t1 = time.perf_counter()
-        if n_own and self.dcdem:
-            self.point_force, self.point_alpha = self._point_buffers(n_own)
-            # surface points are placed by the kernels, for the grains that need them this step
-            placed = np.zeros(len(asm), np.uint8)
-            grains = (n_own, asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid, asm.points,
-                      *self._point_table, placed, owner, index, touching)
-            springs = (dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new, g.force, g.torque, self.contact_points,
-                       self.point_force, self.point_alpha)
-            method = (self.law, self.q, self.measure, self.candidate)
-            if len(self.walls):
-                self._kernel(*grains, self.wall_near, self.walls, *method, *springs, self.wall_force, stats, energy)
-            else:
-                self._kernel(*grains, *method, *springs, stats, energy)
-        elif n_own:
-            # the energy of the springs of contacts that ended this step goes to the ledger in
-            # both the pair and the wall kernel (history.note_dropped)
-            grains = (n_own, asm.pos, asm.vel, asm.spin, asm.radius, asm.mass, asm.gid, owner, index, touching)
-            springs = (dt_hist, g.h_n, g.h_partner, g.h_point, g.h_xi, *new, g.force, g.torque)
-            if len(self.walls):
-                self._kernel(*grains, self.wall_near, self.walls, self.law, *springs, self.wall_force, stats, energy)
-            else:
-                self._kernel(*grains, self.law, *springs, stats, energy)
-        old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
-        g.set_history(new)
-        self._spare_history = old  # cleared and reused as the next step's new lists
-        t2 = time.perf_counter()
-        self.timers["neighbours"] += t1 - t0
-        self.timers["contacts"] += t2 - t1
+        stats, energy = self.forces.compute(self, dt_hist)
+        self.timers["contacts"] += time.perf_counter() - t0
         # reduced by the guard at the end of the step; the energy terms are the ledger's
         self._stats_local, self.energy_terms = stats, energy
         self._checked = None  # the guard's (alarm, displacement), if the step's last pass takes them
-
-    def _fresh_history(self, n_own):
-        """Empty spring lists for this step: last step's old lists with their counts cleared
-        (far cheaper than new n x slots arrays each step)."""
-        spare, self._spare_history = getattr(self, "_spare_history", None), None
-        if spare is None:
-            return history.empty(n_own, self.slots)
-        # after a migration the count changed: the spare lists resized in their own memory
-        # where it holds them, new rows empty (history.empty's values)
-        if len(spare[0]) != n_own:
-            spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
-        history.clear(spare[0])
-        return spare
-
-    def _point_buffers(self, n_own):
-        """Per-point forces are kept only for scenes that record them (impact diagnostics)."""
-        if any(getattr(r, "wants_point_forces", False) for r in self.recorders):
-            return np.zeros((n_own, self.n_points, 2)), np.zeros((n_own, self.n_points))
-        return np.zeros((0, 1, 2)), np.zeros((0, 1))
 
     def _guard(self):
         """Collective check each step: the same verdict, and the same message, on all ranks.

@@ -21,7 +21,7 @@ import math
 
 import numpy as np
 
-from .physics.law import damping_beta
+from .contact import damping_beta
 
 DT_SAFETY = 0.75  # dt may be at most this fraction of the linear limit (refusal and warning)
 

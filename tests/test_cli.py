@@ -76,7 +76,7 @@ def test_impact_scene_builds_no_wall_or_profile_code():
         "sim = Simulation(scene.load('oblique_impact', ['scene.method=dem']), MPI.COMM_SELF)\n"
         "sim.run(50, progress=False)\n"
         "from pdcdem.physics import dem\n"
-        "assert dem.dem_pair_forces.signatures, 'the DEM kernel ran'\n"
+        "assert dem.dem_forces.signatures, 'the DEM kernel ran'\n"
         "print(sorted(m for m in sys.modules if m.startswith('pdcdem.')))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

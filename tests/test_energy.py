@@ -13,7 +13,7 @@ from mpi4py import MPI
 
 from numba import njit
 
-from pdcdem.physics.dem import ST_MAX_OVERLAP, STATS_SIZE
+from pdcdem.physics.bundles import ST_MAX_OVERLAP, STATS_SIZE
 from pdcdem.physics.guard import GF_NONFINITE, GUARD_FLAGS, guard_pass
 from pdcdem.physics.ledger import accumulator, exact_add, read_back
 from pdcdem.simulation import Simulation

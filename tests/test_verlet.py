@@ -11,7 +11,7 @@ from mpi4py import MPI
 from output_helpers import SHEAR, assert_same_datasets, run
 
 from pdcdem.io.checkpoint import read_checkpoint
-from pdcdem.physics.dem import ST_CONTACTS
+from pdcdem.physics.bundles import ST_CONTACTS
 from pdcdem.physics.neighbours import neighbour_lists
 from pdcdem.simulation import Simulation
 

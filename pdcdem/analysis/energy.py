@@ -14,7 +14,7 @@
   negative term and is reported on its own (`friction_gain`), not hidden.
   D_friction also holds the energy of the tangential springs that a contact still held when
   it ended (DEM; `springs_dropped`): with e_n < 1 the cap mu|F_n| is not zero at separation.
-  (physics/law.py: normal_dashpot_power, tangential_loss; the kernels fill physics/ledger.py's rows.)
+  (contact/law.py: dashpot_power, tangential_loss; the kernels fill physics/ledger.py's rows.)
 
 For DEM the contact force is a spring-dashpot, so the balance error is the time-integration
 error alone (O(dt^2) for velocity Verlet): it goes to zero with dt. For DCDEM the pair force

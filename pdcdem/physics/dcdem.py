@@ -1,4 +1,4 @@
-"""Distributed-contact DEM pair force (paper section "Distributed contact DEM model", SPEC 3).
+"""Distributed-contact DEM pair force (paper section "Distributed contact DEM model"; docs/model.md).
 
 For grain A and a neighbour B: each surface point i of A on the arc facing B looks for the
 points j of B within the candidate radius (ds_A), takes its chord normal n_A^i, overlap
@@ -20,12 +20,14 @@ import math
 import numpy as np
 from numba import njit
 
-from .dem import ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, note_overlap
-from .ledger import note_energy
+from ..contact.law import (Law, damping_n, dashpot_power, normal_energy, normal_force, reduced_mass, sliding,
+                           tangential_energy, tangential_energy_change, tangential_force)
+from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
+                      Sums, Surface, Walls, note_overlap, point_velocity)
 from .history import recall, store
-from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
-                  tangential_force)
+from .ledger import note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
+from .walls import dcdem_wall_forces
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
 CANDIDATE_DS, CANDIDATE_DS_PLUS_OVERLAP = 0, 1
@@ -107,17 +109,42 @@ def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out):
 
 
 @njit(cache=True)
-def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, table_c, table_s, placed,
-                      nbr_owner, nbr_index, touching, law, q, measure, candidate, dt_hist,
-                      h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
-                      force, torque, contact_points, point_force, point_alpha, stats, energy):
+def dcdem_forces(rows, surface, lists, law, old, new, dt, sums):
+    """The DCDEM step's forces, every bundle as a plain tuple (bundles.py)."""
+    rows, surface, lists, law = Rows(*rows), Surface(*surface), Lists(*lists), Law(*law)
+    old, new, sums = History(*old), History(*new), Sums(*sums)
+    dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums)
+
+
+@njit(cache=True)
+def dcdem_forces_walls(rows, surface, lists, walls, law, old, new, dt, sums):
+    """dcdem_forces, then the wall forces of the grains near a wall (walls.py). In this
+    module, not walls.py, so that a walled DEM scene does not import the DCDEM kernels (a
+    DCDEM impact imports walls.py but never compiles its kernels)."""
+    rows, surface, lists, walls, law = Rows(*rows), Surface(*surface), Lists(*lists), Walls(*walls), Law(*law)
+    old, new, sums = History(*old), History(*new), Sums(*sums)
+    dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums)
+    dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums)
+
+
+@njit(cache=True)
+def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     """Add the DCDEM pair forces on each owned grain; write its new per-point history.
 
-    contact_points[a] counts A's points in contact. point_force/point_alpha (n_own, Np, ...)
-    receive F_A^i and alpha_A^i when they are not empty (impact diagnostics only). The lists
-    are read flat, as in dem_pair_forces: a first pass keeps the entries whose grains can
-    touch, in list order (each grain's pairs then still add up in global-id order).
+    sums.contact_points[a] counts A's points in contact. sums.point_force / point_alpha
+    (n_own, Np, ...) receive F_A^i and alpha_A^i when they are not empty (impact diagnostics
+    only). The lists are read flat, as in dem_pair_forces: a first pass keeps the entries
+    whose grains can touch, in list order (each grain's pairs then still add up in global-id
+    order).
     """
+    pos, vel, angle, spin, radius, mass, gid = (rows.pos, rows.vel, rows.angle, rows.spin, rows.radius, rows.mass,
+                                                rows.gid)
+    points, table_c, table_s, placed = surface.points, surface.table_c, surface.table_s, surface.placed
+    q, measure, candidate = surface.weight_exponent, surface.measure, surface.candidate
+    nbr_owner, nbr_index, touching = lists.owner, lists.index, lists.touching
+    force, torque, contact_points, stats, energy = sums.force, sums.torque, sums.contact_points, sums.stats, sums.energy
+    point_force, point_alpha = sums.point_force, sums.point_alpha
+    dt_hist = dt
     n_p = points.shape[1]
     record = point_force.shape[0] > 0
     # per-point scratch for the partners j of the current point i
@@ -189,8 +216,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
                 continue
             nix, niy = chord_normal(points, a, i, xa, ya)
             tix, tiy = -niy, nix
-            vix = vel[a, 0] - spin[a] * (riy - ya)
-            viy = vel[a, 1] + spin[a] * (rix - xa)
+            vix, viy = point_velocity(vel, spin, a, rix - xa, riy - ya)
             m = 0
             al_sum = 0.0
             vt_sum = 0.0
@@ -206,8 +232,9 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
                 al = (abs(nix * njx + niy * njy) * dx / ds_a) ** q
                 if al <= 0.0:
                     continue
-                rvx = vix - (vel[b, 0] - spin[b] * (rjy - yb))
-                rvy = viy - (vel[b, 1] + spin[b] * (rjx - xb))
+                vjx, vjy = point_velocity(vel, spin, b, rjx - xb, rjy - yb)
+                rvx = vix - vjx
+                rvy = viy - vjy
                 buf_dx[m] = dx
                 buf_al[m] = al
                 buf_vn[m] = rvx * nix + rvy * niy
@@ -219,7 +246,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
                 continue
             # one tangential spring per (A, i, B), driven by the weighted slip of point i
             vt_i = vt_sum / al_sum
-            xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], i)
+            xi_old = recall(old, a, gid[b], i)
             xi = xi_old + vt_i * dt_hist
             fn_i = 0.0
             ft_i = 0.0
@@ -231,22 +258,22 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, points, t
                 ft, _ = tangential_force(law, c_n, fn, xi, buf_vt[p])  # its own Coulomb cap
                 fn_i += buf_al[p] * fn
                 ft_i += buf_al[p] * ft
-                u_i += buf_al[p] * buf_dx[p] * buf_dx[p]
-                p_i += buf_al[p] * normal_dashpot_power(law, fn, buf_dx[p], buf_vn[p])
+                u_i += buf_al[p] * normal_energy(law, buf_dx[p])
+                p_i += buf_al[p] * dashpot_power(law, fn, buf_dx[p], buf_vn[p])
                 w_i += buf_al[p] * ft * buf_vt[p]
             fn_i /= al_sum
             ft_i /= al_sum
             slides = sliding(law, c_n, fn_i, xi, vt_i)
             _, xi = tangential_force(law, c_n, fn_i, xi, vt_i)  # slip resets the spring
-            sum_u += al_sum * (0.5 * law[LAW_KT] * xi * xi) + 0.5 * law[LAW_KN] * u_i
+            sum_u += al_sum * tangential_energy(law, xi) + u_i
             sum_p += p_i
             # tangential_loss with the weighted mean of F_t v_t over the partners
-            loss = -w_i * dt_hist - al_sum * 0.5 * law[LAW_KT] * (xi * xi - xi_old * xi_old)
+            loss = -w_i * dt_hist - al_sum * tangential_energy_change(law, xi_old, xi)
             if slides:
                 sum_s += loss
             else:
                 sum_r += loss
-            if not store(n_n, n_partner, n_point, n_xi, a, gid[b], i, xi):
+            if not store(new, a, gid[b], i, xi):
                 stats[ST_OVERFLOW] += 1
             fx_i = -fn_i * nix + ft_i * tix
             fy_i = -fn_i * niy + ft_i * tiy

@@ -9,45 +9,41 @@ import math
 
 from numba import njit
 
+from ..contact.law import Law, contact, damping_n, reduced_mass
+from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID,  # noqa: F401 (re-exported)
+                      ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, STATS_SIZE, History, Lists, Rows, Sums,
+                      note_overlap)
 from .history import note_dropped, recall, store
 from .ledger import note_energy
-from .law import (LAW_KN, LAW_KT, damping_n, normal_dashpot_power, normal_force, reduced_mass, sliding,
-                  tangential_force, tangential_loss)
-
-STATS_SIZE = 7
-# stats slots shared by all contact kernels (the driver reduces them over ranks); the energy
-# ledger's terms go to their own exact accumulator (physics/ledger.py)
-ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_CONTACTS, ST_POINTS, ST_LOST_CENTRE, ST_OVERFLOW, \
-    ST_MAX_POINTS = range(STATS_SIZE)
-
-
-@njit(inline="always")
-def note_overlap(stats, overlap, r_min, g):
-    frac = overlap / r_min
-    # ties (the two grains of a pair) go to the lower global id: the same grain named
-    # whatever the order of the rows
-    if frac > stats[ST_MAX_OVERLAP] or (frac == stats[ST_MAX_OVERLAP] and g < stats[ST_MAX_OVERLAP_GID]):
-        stats[ST_MAX_OVERLAP] = frac
-        stats[ST_MAX_OVERLAP_GID] = g
 
 
 @njit(cache=True)
-def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_index, touching, law, dt_hist,
-                    h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, n_xi,
-                    force, torque, stats, energy):
+def dem_forces(rows, lists, law, old, new, dt, sums):
+    """The DEM step's forces, every bundle as a plain tuple (bundles.py); with walls,
+    walls.dem_forces_walls."""
+    rows, lists, law = Rows(*rows), Lists(*lists), Law(*law)
+    old, new, sums = History(*old), History(*new), Sums(*sums)
+    dem_pair_forces(rows, lists, law, old, new, dt, sums)
+
+
+@njit(cache=True)
+def dem_pair_forces(rows, lists, law, old, new, dt, sums):
     """The DEM contact force and torque on each owned grain (written: the arrays need no
     clearing first; the wall kernel adds to them); write its new history, and the energy of
     its pair springs that ended.
 
-    nbr_owner[s] is the owned grain of list entry s (neighbours.entry_owners), `touching` a
-    buffer as long as the lists. Most listed pairs do not touch (~5% do in the shear cells):
-    a first flat pass over the entries keeps those that may, without the branch per grain
-    of a loop over each grain's list, whose unpredictable exit cost as much as the forces at
-    5.7k grains. The kept entries are in list order, so each grain's forces are summed in
-    global-id order, as before."""
+    lists.owner[s] is the owned grain of list entry s (neighbours.entry_owners). Most listed
+    pairs do not touch (~5% do in the dilute shear cell): a first flat pass over the entries
+    keeps those that may, without the branch per grain of a loop over each grain's list,
+    whose unpredictable exit is costly. The kept entries are in list order, so each grain's
+    forces are summed in global-id order."""
+    pos, vel, spin, radius, mass, gid = rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid
+    owner, index, touching = lists.owner, lists.index, lists.touching
+    force, torque, stats, energy = sums.force, sums.torque, sums.stats, sums.energy
+    n_own = rows.n_own
     n_touch = 0
-    for s in range(len(nbr_index)):
-        a, b = nbr_owner[s], nbr_index[s]
+    for s in range(len(index)):
+        a, b = owner[s], index[s]
         ex = pos[b, 0] - pos[a, 0]
         ey = pos[b, 1] - pos[a, 1]
         r_sum = radius[a] + radius[b]
@@ -59,7 +55,7 @@ def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_ind
     torque[:n_own] = 0.0
     for c in range(n_touch):
         s = touching[c]
-        a, b = nbr_owner[s], nbr_index[s]
+        a, b = owner[s], index[s]
         ex = pos[b, 0] - pos[a, 0]
         ey = pos[b, 1] - pos[a, 1]
         d2 = ex * ex + ey * ey
@@ -85,21 +81,17 @@ def dem_pair_forces(n_own, pos, vel, spin, radius, mass, gid, nbr_owner, nbr_ind
         vn = rvx * nx + rvy * ny
         vt = (rvx * tx + rvy * ty) + spin_part
         c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
-        xi_old = recall(h_n, h_partner, h_point, h_xi, a, gid[b], -1)
-        fn = normal_force(law, c_n, overlap, vn)
-        ft, xi = tangential_force(law, c_n, fn, xi_old + vt * dt_hist, vt)
-        if not store(n_n, n_partner, n_point, n_xi, a, gid[b], -1, xi):
+        xi_old = recall(old, a, gid[b], -1)
+        fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
+        if not store(new, a, gid[b], -1, xi):
             stats[ST_OVERFLOW] += 1
         force[a, 0] += -fn * nx + ft * tx
         force[a, 1] += -fn * ny + ft * ty
         torque[a] += lever_a * ft
         stats[ST_CONTACTS] += 1
         # each pair is seen from both sides: half its energy terms on each
-        loss = tangential_loss(law, ft, vt, dt_hist, xi_old, xi)
-        slides = sliding(law, c_n, fn, xi_old + vt * dt_hist, vt)
-        note_energy(energy, 0.5, 0.5 * law[LAW_KN] * overlap * overlap + 0.5 * law[LAW_KT] * xi * xi,
-                    normal_dashpot_power(law, fn, overlap, vn), 0.0 if slides else loss, loss if slides else 0.0)
+        note_energy(energy, 0.5, u, p, stick, slip)
         note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
     for a in range(n_own):
-        if h_n[a]:
-            note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, False, law[LAW_KT], energy)
+        if old.count[a]:
+            note_dropped(a, old, new, False, law, energy)

@@ -9,6 +9,7 @@ first `count` slots of a grain hold springs; the others may hold stale values.
 import numpy as np
 from numba import njit
 
+from ..contact.law import tangential_energy
 from .ledger import EN_SPRINGS_DROPPED, exact_add
 
 WALL_BOTTOM = -1
@@ -30,43 +31,44 @@ def clear(n_n):
 
 
 @njit(inline="always")
-def recall(h_n, h_partner, h_point, h_xi, a, partner, point):
-    for s in range(h_n[a]):
-        if h_partner[a, s] == partner and h_point[a, s] == point:
-            return h_xi[a, s]
+def recall(old, a, partner, point):
+    """The stretch xi of grain a's spring with (partner, point) last step, 0 if none."""
+    for s in range(old.count[a]):
+        if old.partner[a, s] == partner and old.point[a, s] == point:
+            return old.xi[a, s]
     return 0.0
 
 
 @njit(inline="always")
-def store(n_n, n_partner, n_point, n_xi, a, partner, point, xi):
+def store(new, a, partner, point, xi):
     """Append a slot; returns False when the grain's slots are full."""
-    s = n_n[a]
-    if s >= n_partner.shape[1]:
+    s = new.count[a]
+    if s >= new.partner.shape[1]:
         return False
-    n_partner[a, s] = partner
-    n_point[a, s] = point
-    n_xi[a, s] = xi
-    n_n[a] = s + 1
+    new.partner[a, s] = partner
+    new.point[a, s] = point
+    new.xi[a, s] = xi
+    new.count[a] = s + 1
     return True
 
 
 @njit(inline="always")
-def note_dropped(a, h_n, h_partner, h_point, h_xi, n_n, n_partner, n_point, walls, k_t, energy):
-    """Energy ledger: 1/2 k_t xi^2 of grain a's springs in the old lists that its new list no
-    longer holds (contacts that ended this step, their stored energy lost with them), into
+def note_dropped(a, old, new, walls, law, energy):
+    """Energy ledger: the stored energy of grain a's springs in the old lists that its new
+    list no longer holds (contacts that ended this step, their energy lost with them), into
     energy[EN_SPRINGS_DROPPED]; the wall springs if `walls`, else the grain-pair springs.
-    Half for a grain partner (both grains of a DEM pair hold a copy), all of it for a wall.
+    Half for a grain partner (both grains of a pair hold a copy), all of it for a wall.
     Called by the kernel that has just written a's new slots of that kind (the exact sum
     does not depend on the order), which spares a pass of its own over every grain."""
-    for s in range(h_n[a]):
-        partner, point = h_partner[a, s], h_point[a, s]
+    for s in range(old.count[a]):
+        partner, point = old.partner[a, s], old.point[a, s]
         if (partner < 0) != walls:
             continue
         kept = False
-        for r in range(n_n[a]):
-            if n_partner[a, r] == partner and n_point[a, r] == point:
+        for r in range(new.count[a]):
+            if new.partner[a, r] == partner and new.point[a, r] == point:
                 kept = True
                 break
         if not kept:
             share = 1.0 if walls else 0.5
-            exact_add(energy, EN_SPRINGS_DROPPED, share * 0.5 * k_t * h_xi[a, s] * h_xi[a, s])
+            exact_add(energy, EN_SPRINGS_DROPPED, share * tangential_energy(law, old.xi[a, s]))

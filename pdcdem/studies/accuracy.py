@@ -59,7 +59,7 @@ NOMINAL_ORDER = {"velocity_verlet": 2, "semi_implicit_euler": 1}
 def linear_impact(k_n: float, e_n: float, m_eff: float, v0: float) -> dict:
     """Exact linear spring-dashpot impact (SPEC 2): restitution, contact time and peak force
     F = k x + c x' of x = v0/w_d exp(-zeta w0 t) sin(w_d t), maximised numerically."""
-    from ..physics.law import damping_beta
+    from ..contact import damping_beta
     beta = damping_beta(e_n)
     w0 = math.sqrt(k_n / m_eff)
     zeta = 0.5 * beta

@@ -223,7 +223,7 @@ def critical_cases(quick: bool):
              ("hexagonal pack 6x4, frictionless", hex_pack(6, 4), 0.0),
              ("hexagonal pack 6x4, sticking (mu = 0.5)", hex_pack(6, 4), 0.5)]
     out = []
-    from ..physics.law import damping_beta  # noqa: F401  (kernels imported below compile once)
+    from ..contact import damping_beta  # noqa: F401  (kernels imported below compile once)
     s0 = scene()
     k_n = s0["contact.k_n"]
     k_t = k_n * 2 * (1 - s0["contact.poisson"]) / (2 - s0["contact.poisson"])
@@ -496,7 +496,7 @@ def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> d
     rounds on the same run."""
     from mpi4py import MPI
 
-    from ..physics.dem import STATS_SIZE
+    from ..physics.bundles import STATS_SIZE
     from ..simulation import Simulation
     comm = comm or MPI.COMM_SELF
     method = "dcdem" if "dcdem" in name else "dem"

@@ -1,0 +1,130 @@
+"""The contact-force operation: the step's pair and wall forces by the one kernel the scene
+declares (physics/dem.py dem_forces or physics/dcdem.py dcdem_forces), from named bundles.
+
+The scene's method and boundary pick the kernel, and only that kernel is compiled (numba
+compiles on the first call; a scene without walls never imports walls.py's). The
+bundles that change only at a list build (rows, lists, walls) are packed once per build;
+the spring lists and the sums are packed each step.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .contact import law_from_scene
+from .physics import history
+from .physics.bundles import STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
+from .physics.ledger import accumulator
+from .state import resized
+
+MEASURES = ("paper", "partner", "symmetric")
+CANDIDATES = ("ds", "ds_plus_overlap")
+_NO_POINTS = (np.zeros((0, 1, 2)), np.zeros((0, 1)))
+
+
+class ContactForces:
+    """Owns the contact law, the kernel and the spring-list buffers; `compute(sim, dt)`
+    writes the owned grains' force and torque, their new spring lists, the wall reactions
+    and the step's statistics and energy terms on `sim`."""
+
+    def __init__(self, scene, n_points: int, slots: int):
+        self.law = law_from_scene(scene.contact)
+        self.dcdem = scene.is_dcdem
+        self.n_points, self.slots = n_points, slots
+        self._law_t = tuple(self.law)
+        self.walls = scene["domain.y_boundary"] == "walls"
+        if self.dcdem:
+            from .physics import dcdem
+            from .physics.surface import point_table
+            self.kernel = dcdem.dcdem_forces_walls if self.walls else dcdem.dcdem_forces
+            self.point_table = point_table(n_points)  # the kernels place the points from it
+            self.weight_exponent = float(scene["dcdem.weight_exponent"])
+            self.measure = MEASURES.index(scene["dcdem.overlap_measure"])
+            self.candidate = CANDIDATES.index(scene["dcdem.candidate_radius"])
+        elif self.walls:
+            from .physics.walls import dem_forces_walls
+            self.kernel = dem_forces_walls
+        else:
+            from .physics.dem import dem_forces
+            self.kernel = dem_forces
+        self._packed_for = (None, None, None)  # (asm, lists, wall_near) the packs below are of
+        self._spare_history = None
+
+    def margin(self, r_max: float) -> float:
+        """How far beyond contact (R_A + R_B) two grains interact: DCDEM's candidate search
+        reaches ds past the surface (2 ds with ds_plus_overlap, whose reach grows with the
+        overlap, bounded by the overlap guard)."""
+        if not self.dcdem:
+            return 0.0
+        ds_max = 2 * math.pi * r_max / self.n_points
+        return ds_max * (2.0 if self.candidate else 1.0)
+
+    def _pack(self, sim):
+        asm, lists, near = sim.asm, sim.lists, getattr(sim, "wall_near", None)
+        if self._packed_for[0] is asm and self._packed_for[1] is lists and self._packed_for[2] is near:
+            return
+        self._packed_for = (asm, lists, near)
+        n_own = len(sim.grains)
+        self._rows = tuple(Rows(n_own=n_own, pos=asm.pos, vel=asm.vel, angle=asm.angle, spin=asm.spin,
+                                radius=asm.radius, mass=asm.mass, gid=asm.gid))
+        if lists is not None:
+            _, index, owner, touching = lists
+            self._lists = tuple(Lists(owner=owner, index=index, touching=touching))
+        self._walls = (tuple(Walls(lines=sim.walls, near=near)),) if self.walls else ()
+
+    def compute(self, sim, dt_hist: float):
+        g, asm = sim.grains, sim.asm
+        n_own = len(g)
+        if self.dcdem:  # the DEM pair kernel writes every owned grain's force and torque
+            g.force[:] = 0.0
+            g.torque[:] = 0.0
+        sim.wall_force[:] = 0.0
+        stats = np.zeros(STATS_SIZE)
+        energy = accumulator()
+        new = self._fresh_history(n_own)
+        if self.dcdem or len(sim.contact_points) != n_own:  # DEM leaves it zero
+            sim.contact_points = np.zeros(n_own, np.int64)
+        if n_own:
+            self._pack(sim)
+            point_force, point_alpha = self._point_buffers(sim, n_own) if self.dcdem else _NO_POINTS
+            sums = tuple(Sums(force=g.force, torque=g.torque, contact_points=sim.contact_points,
+                              point_force=point_force, point_alpha=point_alpha, wall_force=sim.wall_force,
+                              stats=stats, energy=energy))
+            old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi)  # History's order
+            if self.dcdem:
+                sim.point_force, sim.point_alpha = point_force, point_alpha
+                # surface points are placed by the kernels, for the grains that need them this step
+                surface = tuple(Surface(points=asm.points, table_c=self.point_table[0], table_s=self.point_table[1],
+                                        placed=np.zeros(len(asm), np.uint8), weight_exponent=self.weight_exponent,
+                                        measure=self.measure, candidate=self.candidate))
+                self.kernel(self._rows, surface, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
+            else:
+                # the energy of the springs of contacts that ended this step goes to the ledger in
+                # both the pair and the wall kernel (history.note_dropped)
+                self.kernel(self._rows, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
+        old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
+        g.set_history(new)
+        self._spare_history = old  # cleared and reused as the next step's new lists
+        return stats, energy
+
+    def _fresh_history(self, n_own):
+        """Empty spring lists for this step: last step's old lists with their counts cleared
+        (far cheaper than new n x slots arrays each step)."""
+        spare, self._spare_history = self._spare_history, None
+        if spare is None:
+            return history.empty(n_own, self.slots)
+        # after a migration the count changed: the spare lists resized in their own memory
+        # where it holds them, new rows empty (history.empty's values)
+        if len(spare[0]) != n_own:
+            spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
+        history.clear(spare[0])
+        return spare
+
+    @staticmethod
+    def _point_buffers(sim, n_own):
+        """Per-point forces are kept only for scenes that record them (impact diagnostics)."""
+        if any(getattr(r, "wants_point_forces", False) for r in sim.recorders):
+            n_p = sim.n_points
+            return np.zeros((n_own, n_p, 2)), np.zeros((n_own, n_p))
+        return _NO_POINTS
