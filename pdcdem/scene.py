@@ -69,6 +69,7 @@ def _radii(v):
 
 FLOAT = (float, int)
 OPT_FLOAT = (float, int, type(None))
+OPT_INT = (int, type(None))
 
 SCHEMA: tuple[Key, ...] = (
     # --- what the scene is
@@ -116,6 +117,9 @@ SCHEMA: tuple[Key, ...] = (
         "C_t / C_n (default sqrt(k_t/k_n)).", _non_negative),
     Key("contact", "clip_tensile", bool, False, "-",
         "Clip the normal force at 0 so the dashpot never pulls (raises e_n above the set value)."),
+    Key("contact", "history_slots", OPT_INT, None, "-",
+        "Tangential springs kept per grain: one per touching partner (DEM) or per touching surface point and "
+        "partner (DCDEM); default 16 for DEM, 96 for DCDEM.", _at_least(1)),
     # --- distributed contacts (SPEC section 3)
     Key("dcdem", "points", int, 90, "-", "Number of surface points Np per grain.", _at_least(3)),
     Key("dcdem", "weight_exponent", FLOAT, 4.0, "-",
@@ -126,10 +130,6 @@ SCHEMA: tuple[Key, ...] = (
     Key("dcdem", "overlap_measure", str, "symmetric", "-",
         "Point overlap: paper (r_A-r_B).n_A, partner (r_B-r_A).n_B, or symmetric (their mean).",
         choices=("paper", "partner", "symmetric")),
-    Key("dcdem", "symmetrise", bool, False, "-",
-        "Replace each pair force by the mean of F_AB and -F_BA (off: the paper's asymmetric forces)."),
-    Key("dcdem", "history_slots", int, 96, "-",
-        "Tangential springs kept per grain (one per contacting point and partner).", _at_least(1)),
     # --- time integration (SPEC section 4)
     Key("time", "integrator", str, "velocity_verlet", "-", "Time integrator.",
         choices=("velocity_verlet", "semi_implicit_euler")),
@@ -257,6 +257,14 @@ def _toml_value(v) -> str:
     return repr(v)
 
 
+# keys of earlier versions, with what replaced them
+RETIRED = {
+    "dcdem.history_slots": "is now contact.history_slots (one key for DEM and DCDEM)",
+    "dcdem.symmetrise": "was removed: no code read it (each grain computes its own DCDEM pair force; "
+                        "docs/model.md, \"Aggregation\")",
+}
+
+
 def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
     values = {k.path: k.default for k in SCHEMA}
     errors = []
@@ -270,6 +278,9 @@ def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
         for name, v in sub.items():
             path = f"{section}.{name}"
             key = KEYS.get(path)
+            if path in RETIRED:
+                errors.append(f"'{path}' {RETIRED[path]}")
+                continue
             if key is None:
                 near = [k.name for k in SCHEMA if k.section == section]
                 errors.append(f"unknown key '{path}'; keys of [{section}]: {', '.join(near)}")
@@ -304,6 +315,8 @@ def parse_override(text: str) -> tuple[str, Any]:
         raise SceneError(f"--set {text!r}: expected section.key=value, e.g. --set contact.k_n=1e6")
     path, raw = (s.strip() for s in text.split("=", 1))
     if path not in KEYS:
+        if path in RETIRED:
+            raise SceneError(f"--set '{path}' {RETIRED[path]}")
         raise SceneError(f"--set {path!r}: unknown key; `python -m pdcdem scenes --keys` lists them")
     try:
         value = tomllib.loads(f"v = {raw}")["v"]

@@ -44,6 +44,9 @@ TEST_FAULT = "PDCDEM_TEST_FAULT"
 # surface is not resolved (Np = 3 and 5 give pair forces that are 60% and 17% out of balance
 # and do not end at separation, docs/stability), so such a scene is refused.
 MIN_POINTS = 7
+# default tangential springs per grain: a DEM grain rarely touches more than 6 partners (a dense
+# 2D pack), a DCDEM grain about 4-9 points per partner
+HISTORY_SLOTS = {"dem": 16, "dcdem": 96}
 # default Verlet skin, in units of the smallest radius: fewer rebuilds against longer lists
 SKIN_RADII = 0.3
 # steps between spatial sorts of the owned grains (at the next list build; LAMMPS's atom sort
@@ -74,7 +77,8 @@ class Simulation:
                              f"{2 * math.pi / self.n_points:.2f} R apart, more than the grain radius: the surface is "
                              f"not resolved and the pair forces are meaningless; use dcdem.points >= {MIN_POINTS} "
                              "(the paper uses 30 to 900)")
-        self.slots = scene["dcdem.history_slots"] if self.dcdem else 16
+        slots = scene["contact.history_slots"]
+        self.slots = slots if slots is not None else HISTORY_SLOTS["dcdem" if self.dcdem else "dem"]
         self.forces = ContactForces(scene, self.n_points, self.slots)
         self.law = self.forces.law
 
@@ -389,7 +393,7 @@ class Simulation:
                                   "stiffen contact.k_n or lower the impact speed")
         if flags[GF_OVERFLOW]:
             raise SimulationError(f"{where}: a grain has more tangential springs than "
-                                  f"dcdem.history_slots = {self.slots}; raise it")
+                                  f"contact.history_slots = {self.slots}; raise it")
         if flags[GF_LOST_CENTRE] and not self.warned_lost_centre:
             self.warned_lost_centre = True
             self.log(f"warning: {where}: {int(self.stats[ST_LOST_CENTRE])} grain pairs overlap by more than "

@@ -101,23 +101,29 @@ class _Rows:
 
     # one float64 row per grain, for buffer-based MPI messages (math.prod, not np.prod: these
     # run for every field at each migration, and np.prod of a tuple costs ~5 us)
-    def width(self) -> int:
-        return sum(math.prod(_shape(s, self.n_points, self.slots)) for s, _ in self.FIELDS.values())
+    def width(self, skip=()) -> int:
+        """Columns of a packed row (pack) without the fields `skip`."""
+        return sum(math.prod(_shape(s, self.n_points, self.slots)) for f, (s, _) in self.FIELDS.items()
+                   if f not in skip)
 
-    def pack(self, index=None) -> np.ndarray:
+    def pack(self, index=None, skip=()) -> np.ndarray:
+        """The rows `index` as one float64 matrix, without the fields `skip`."""
         rows = self if index is None else self.take(index)
         cols = [getattr(rows, f).reshape(len(rows), math.prod(_shape(spec, self.n_points, self.slots)))
-                for f, (spec, _) in self.FIELDS.items()]  # explicit widths: a 0-row array cannot use -1
+                for f, (spec, _) in self.FIELDS.items() if f not in skip]  # explicit widths: 0 rows cannot use -1
         return np.ascontiguousarray(np.hstack(cols), dtype=np.float64)
 
-    def unpack(self, buf: np.ndarray) -> "_Rows":
+    def unpack(self, buf: np.ndarray, skip=()) -> "_Rows":
+        """Rows from pack(..., skip); the fields `skip` are zero."""
         n, arrays, col = len(buf), {}, 0
         for f, (spec, dtype) in self.FIELDS.items():
+            if f in skip:
+                continue
             shape = _shape(spec, self.n_points, self.slots)
             w = math.prod(shape)
             arrays[f] = buf[:, col:col + w].reshape((n,) + shape).astype(dtype)
             col += w
-        return self._like(**arrays)
+        return self._like(n=n, **arrays)
 
 
 class Grains(_Rows):

@@ -118,3 +118,26 @@ def test_wall_candidates_are_the_grains_within_reach_of_a_wall():
     want = np.flatnonzero((pos[:, 1] < radius + skin) | ((pos[:, 1] - 1.0) * -1.0 < radius + skin))
     assert np.array_equal(wall_candidates(pos, radius, walls, skin), want) and len(want) > 5
     assert len(wall_candidates(pos, radius, np.zeros((0, 3)), skin)) == 0
+
+
+def test_one_history_slots_key_serves_dem():
+    """contact.history_slots bounds DEM's springs too, and the overflow names that key."""
+    import pytest as _pytest
+    from mpi4py import MPI as _MPI
+    from pdcdem import scene as _scn
+    from pdcdem.simulation import Simulation as _Sim, SimulationError
+    s = _scn.load("shear_cell", ["scene.method=dem", "grains.count=420", "contact.history_slots=1",
+                                 "time.t_end=2", "output.progress=false"])
+    sim = _Sim(s, _MPI.COMM_SELF)
+    assert sim.slots == 1
+    with _pytest.raises(SimulationError, match="contact.history_slots = 1"):
+        sim.run()
+
+
+def test_retired_keys_say_what_replaced_them():
+    import pytest as _pytest
+    from pdcdem import scene as _scn
+    with _pytest.raises(_scn.SceneError, match="now contact.history_slots"):
+        _scn.load("shear_cell", ["dcdem.history_slots=10"])
+    with _pytest.raises(_scn.SceneError, match="symmetrise' was removed"):
+        _scn.load("shear_cell", ["dcdem.symmetrise=true"])

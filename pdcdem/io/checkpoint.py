@@ -131,7 +131,7 @@ class Checkpoint:
         h_n = self.grains["h_n"].astype(np.int64)
         if h_n.max(initial=0) > slots:
             raise CheckpointError(f"{self.path}: a grain has {h_n.max()} tangential springs, more than "
-                                  f"dcdem.history_slots = {slots} of this scene; raise it")
+                                  f"contact.history_slots = {slots} of this scene; raise it")
         start = np.cumsum(h_n) - h_n
         arrays = {src: self.grains[name][mine] for name, (src, *_) in FIELDS.items()}
         g = Grains(n_points, slots, len(mine), **arrays)

@@ -203,9 +203,9 @@ class Strips:
         self.counters["migrated"] += len(leave)
         if len(leave) or len(recv):
             # in place, moving only the rows that leave, arrive or fill a hole; surface points are
-            # not copied: migration happens at a list build, after which the force kernels place
-            # them anew (copying them was ~140 MB a build at 57k, Np = 300)
-            g = g.replaced(leave, g.unpack(recv), skip=_PLACED)
+            # neither sent nor copied: migration happens at a list build, after which the force
+            # kernels place them anew
+            g = g.replaced(leave, g.unpack(recv, skip=_PLACED), skip=_PLACED)
         self.migrate_seconds += MPI.Wtime() - t0
         return g
 
@@ -216,7 +216,7 @@ class Strips:
         return [r for r in dict.fromkeys(near) if r != self.rank]
 
     def _migrate_to_neighbours(self, g, dest, leave) -> np.ndarray:
-        width = g.width()
+        width = g.width(skip=_PLACED)
         near = self._neighbours()
         far = np.setdiff1d(dest[leave], near)
         if len(far):
@@ -229,7 +229,7 @@ class Strips:
                 "neighbour strips, in one step: the state is broken (lower dt or check the input)")
         requests = []
         for r in near:
-            send = g.pack(leave[dest[leave] == r])
+            send = g.pack(leave[dest[leave] == r], skip=_PLACED)
             requests.append(self.comm.Isend(send, dest=r, tag=_MIGRATE_TAG))
         parts, t0 = [], MPI.Wtime()
         for r in near:
@@ -246,8 +246,8 @@ class Strips:
         leave = leave[np.argsort(dest[leave], kind="stable")]
         counts = np.bincount(dest[leave], minlength=self.size).astype(np.int64)
         recv_counts = np.empty(self.size, np.int64)
-        width = g.width()
-        send = g.pack(leave)
+        width = g.width(skip=_PLACED)
+        send = g.pack(leave, skip=_PLACED)
         t0 = MPI.Wtime()
         self.comm.Alltoall(counts, recv_counts)
         recv = np.empty((int(recv_counts.sum()), width))
