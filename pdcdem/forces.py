@@ -66,8 +66,10 @@ class ContactForces:
             return
         self._packed_for = (asm, lists, near)
         n_own = len(sim.grains)
+        vel_jump = np.concatenate([np.zeros(n_own), sim.plan.vel_jump]) if len(sim.plan.vel_jump) else \
+            np.zeros(len(asm))
         self._rows = tuple(Rows(n_own=n_own, pos=asm.pos, vel=asm.vel, angle=asm.angle, spin=asm.spin,
-                                radius=asm.radius, mass=asm.mass, gid=asm.gid))
+                                radius=asm.radius, mass=asm.mass, gid=asm.gid, vel_jump=vel_jump))
         if lists is not None:
             _, index, owner, touching = lists
             self._lists = tuple(Lists(owner=owner, index=index, touching=touching))
@@ -82,6 +84,8 @@ class ContactForces:
         sim.wall_force[:] = 0.0
         stats = np.zeros(STATS_SIZE)
         energy = accumulator()
+        if sim.strips.ring:  # grains folded through the Lees-Edwards seam at this step's build
+            sim.strips.take_seam_energy(energy)
         new = self._fresh_history(n_own)
         if self.dcdem or len(sim.contact_points) != n_own:  # DEM leaves it zero
             sim.contact_points = np.zeros(n_own, np.int64)

@@ -3,7 +3,10 @@
     E(t) = kinetic (translation + spin) + spring energy (normal and tangential springs)
     E(t) - E(0) = W_walls - D_dashpots - D_friction + balance error
 
-- W_walls: work of the walls on the grains, integral of -F_wall . u_wall (trapezoid rule).
+- W_walls: work of the boundaries on the grains: of the walls, the integral of -F_wall . u_wall
+  (trapezoid rule); of a Lees-Edwards seam, the integral of F . du over the pairs across it
+  (du = +-gamma_dot L_y, the velocity jump of the partner's copy) plus the kinetic energy the
+  jump gives the grains folded through it.
 - D_dashpots: integral of the normal dashpot power (F_n - k_n dx) v_n (= C_n v_n^2 unless the
   tensile force is clipped; trapezoid rule), plus what the tangential force of sticking
   contacts took from the relative motion and the spring did not keep (about C_t v_t^2 dt).
@@ -39,9 +42,10 @@ import math
 
 import numpy as np
 
-from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WORK, EN_KINETIC, EN_SPRING,
-                              EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_IN, EN_WALL_POWER, EN_WALL_POWER_TOP,
-                              ENERGY_TERMS, accumulator, fold, kinetic_energy, normalise, read_back)
+from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WORK, EN_KINETIC, EN_SEAM_FOLD,
+                              EN_SEAM_FOLD_TOP, EN_SEAM_IN, EN_SPRING, EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_IN,
+                              EN_WALL_POWER, EN_WALL_POWER_TOP, ENERGY_TERMS, accumulator, fold, kinetic_energy,
+                              normalise, read_back)
 
 COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "friction_gain",
            "balance_error", "relative_error")
@@ -119,8 +123,11 @@ class EnergyLedger:
         now, run = self._reduced(sim)
         h = 0.5 * sim.dt
         (w0, a0, d0), (w1, a1, d1) = self.base_power, self._powers(now)
-        self.wall_work = h * (w0 + 2.0 * (run[EN_WALL_POWER] + run[EN_WALL_POWER_TOP]) - w1)
-        self.wall_in = h * (a0 + 2.0 * run[EN_WALL_IN] - a1)
+        # the boundaries' work: the walls' (or the Lees-Edwards seam's, through the pairs across
+        # it) integrated power, and the energy the seam gave the grains folded through it
+        self.wall_work = h * (w0 + 2.0 * (run[EN_WALL_POWER] + run[EN_WALL_POWER_TOP]) - w1) + \
+            run[EN_SEAM_FOLD] + run[EN_SEAM_FOLD_TOP]
+        self.wall_in = h * (a0 + 2.0 * run[EN_WALL_IN] - a1) + run[EN_SEAM_IN]
         self.dashpot = h * (d0 + 2.0 * run[EN_DASHPOT_POWER] - d1) + run[EN_STICK_LOSS]
         self.friction = run[EN_FRICTION_WORK] + run[EN_SPRINGS_DROPPED]
         self.dropped = run[EN_SPRINGS_DROPPED]

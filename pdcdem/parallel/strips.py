@@ -22,6 +22,7 @@ import math
 import numpy as np
 from mpi4py import MPI
 
+from ..physics.ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, accumulator, seam_fold_energy
 from ..state import Grains, Halo
 from .rows import (STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, strip_of, unpack_state,
                    x_images)
@@ -92,6 +93,7 @@ class Strips:
         self._edges_moved = False
         self.counters = dict.fromkeys(("migrated", "x_folds", "le_folds", "balances"), 0)
         self.le_momentum = 0.0
+        self.seam_energy = accumulator()  # this step's folds (EN_SEAM_FOLD rows), until taken
         self.halo_seconds = 0.0     # building and exchanging the halo
         self.migrate_seconds = 0.0  # migration and load balance
         self.wait_seconds = 0.0     # of those two, blocked in MPI (messages, the peer's progress)
@@ -123,13 +125,23 @@ class Strips:
     def apply_box(self, g: Grains, t: float):
         """Fold grains that left the cell back in: x periodic wrap, Lees-Edwards y seam (at a
         list build; the force kernels then place the surface points from the new positions)."""
+        vx_old = g.vel[:, 0].copy() if self.ring else None
         up, down, wrapped = self._fold(g.pos, g.vel, t)
-        for sign, mask in ((-1.0, up), (1.0, down)):
+        for sign, mask, row in ((-1.0, up, EN_SEAM_FOLD_TOP), (1.0, down, EN_SEAM_FOLD)):
             n = int(np.count_nonzero(mask))
             if n:
                 self.counters["le_folds"] += n
                 self.le_momentum += sign * self.box.le_velocity * float(g.mass[mask].sum())
+                seam_fold_energy(np.flatnonzero(mask), g.mass, vx_old, g.vel[:, 0], self.seam_energy, row)
         self.counters["x_folds"] += int(np.count_nonzero(wrapped))
+
+    def take_seam_energy(self, energy: np.ndarray):
+        """Add the kinetic energy the seam gave the grains folded this step (apply_box) to a
+        step's ledger accumulator, and clear it."""
+        for row in (EN_SEAM_FOLD, EN_SEAM_FOLD_TOP):
+            if self.seam_energy[row].any():
+                energy[row] += self.seam_energy[row]
+                self.seam_energy[row] = 0
 
     def folded(self, pos: np.ndarray, vel: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Copies of pos and vel folded into the cell as `apply_box` folds the grains (for
@@ -270,15 +282,29 @@ class Strips:
         plan = HaloPlan(t_build)
         received = self._build_y(g, plan) if (self.ring or self.size > 1) else np.empty((0, STATIC_WIDTH))
         fields = [received[:, 0].astype(np.int64), received[:, 1], received[:, 2], received[:, 3:5]]
+        jump = self._seam_jumps(plan, len(g), len(received))
         if self.box.periodic_x:
             plan.image_src, plan.image_shift, *images = x_images(g.gid, g.radius, g.mass, g.pos_ref, *fields,
                                                                  self.box.length_x, self.reach)
             fields = [np.concatenate([got, img]) for got, img in zip(fields, images)]
+            jump = np.concatenate([jump, np.concatenate([np.zeros(len(g)), jump])[plan.image_src]])
         gid, radius, mass, ref = fields
         plan.n_halo = len(gid)
+        plan.vel_jump = jump
         halo = Halo(g.n_points, g.slots, len(gid), gid=gid, radius=radius, mass=mass)
         self.halo_seconds += MPI.Wtime() - t0
         return plan, halo, ref
+
+    def _seam_jumps(self, plan: "HaloPlan", n_own: int, n_received: int) -> np.ndarray:
+        """The x velocity each received copy carries beyond its grain's: the Lees-Edwards
+        jump +-gamma_dot L_y for the copies that came through the seam, else 0 (the force
+        kernels book the work done at the seam from it, for the energy ledger)."""
+        jump = np.zeros(n_received)
+        for direction, source, row, buf in plan.recvs:
+            if self.ring and not 0 <= self.rank - direction < self.size:
+                first = row - n_own  # assembled rows count the owned ones first
+                jump[first:first + len(buf)] = self._seam_move(direction, 0.0, 0.0)[2]
+        return jump
 
     def _seam_move(self, direction: int, t: float, t_build: float) -> tuple[float, float, float]:
         """(dx, dy, du) of a copy sent through the Lees-Edwards link downwards (-1: the image
@@ -461,13 +487,15 @@ class HaloPlan:
     """A halo fixed at a list build. sends: (direction, dest, through the seam, owned rows
     sent, their Lees-Edwards x wrap, state buffer); recvs: (direction, source, first
     assembled row, state buffer); image_src/image_shift: the assembled rows (owned or
-    received) whose periodic x images fill the last rows, and their x shifts."""
+    received) whose periodic x images fill the last rows, and their x shifts; vel_jump: the
+    Lees-Edwards velocity jump each halo row carries (0 but for copies through the seam)."""
     t_build: float
     sends: list = dataclasses.field(default_factory=list)
     recvs: list = dataclasses.field(default_factory=list)
     image_src: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0, np.int64))
     image_shift: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     n_halo: int = 0
+    vel_jump: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
 
 
 def balanced_edges(work: np.ndarray, lo: float, hi: float, n_strips: int, min_height: float) -> np.ndarray:

@@ -10,8 +10,12 @@ from collections import namedtuple
 
 from numba import njit
 
+from .ledger import EN_WALL_POWER, EN_WALL_POWER_TOP, exact_add
+
 # Owned grains first (rows < n_own), then the halo copies: the rows the kernels read.
-Rows = namedtuple("Rows", "n_own pos vel angle spin radius mass gid")
+# vel_jump: the x velocity a row's copy carries beyond its grain's (the Lees-Edwards jump
+# +-gamma_dot L_y for copies through the seam, else 0), for the work done at the seam.
+Rows = namedtuple("Rows", "n_own pos vel angle spin radius mass gid vel_jump")
 # DCDEM surface points: the rigid point table (cos, sin), the points placed this step and
 # their flags, and the method's choices (weight exponent q, overlap measure, candidate radius)
 Surface = namedtuple("Surface", "points table_c table_s placed weight_exponent measure candidate")
@@ -43,6 +47,17 @@ def note_overlap(stats, overlap, r_min, g):
     if frac > stats[ST_MAX_OVERLAP] or (frac == stats[ST_MAX_OVERLAP] and g < stats[ST_MAX_OVERLAP_GID]):
         stats[ST_MAX_OVERLAP] = frac
         stats[ST_MAX_OVERLAP_GID] = g
+
+
+@njit(inline="always")
+def note_seam_work(energy, vel_jump, b, fx):
+    """Energy ledger: the power of the Lees-Edwards boundary through a pair whose partner row
+    b is a seam copy, F_x times the jump of b's copy; half from each side of the pair (A with
+    B's copy one cell up, B with A's one cell down: the same product). Into the top or bottom
+    boundary's row by the side of the seam, so each row is booked by the one strip there."""
+    jump = vel_jump[b]
+    if jump != 0.0:
+        exact_add(energy, EN_WALL_POWER_TOP if jump > 0.0 else EN_WALL_POWER, 0.5 * fx * jump)
 
 
 @njit(inline="always")

@@ -23,7 +23,7 @@ from numba import njit
 from ..contact.law import (Law, damping_n, dashpot_power, normal_energy, normal_force, reduced_mass, sliding,
                            tangential_energy, tangential_energy_change, tangential_force)
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
-                      Sums, Surface, Walls, note_overlap, point_velocity)
+                      Sums, Surface, Walls, note_overlap, note_seam_work, point_velocity)
 from .history import recall, store
 from .ledger import note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
@@ -288,10 +288,12 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 point_alpha[a, i] += al_sum
         if n_contact == 0:
             continue
-        force[a, 0] += sum_fx / sum_al
+        fx = sum_fx / sum_al
+        force[a, 0] += fx
         force[a, 1] += sum_fy / sum_al
         torque[a] += sum_mo / sum_al
         note_energy(energy, 0.5, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
+        note_seam_work(energy, rows.vel_jump, b, fx)
         contact_points[a] += n_contact
         stats[ST_CONTACTS] += 1
         stats[ST_POINTS] += n_contact

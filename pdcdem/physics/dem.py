@@ -12,7 +12,7 @@ from numba import njit
 from ..contact.law import Law, contact, damping_n, reduced_mass
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID,  # noqa: F401 (re-exported)
                       ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, STATS_SIZE, History, Lists, Rows, Sums,
-                      note_overlap)
+                      note_overlap, note_seam_work)
 from .history import note_dropped, recall, store
 from .ledger import note_energy
 
@@ -85,12 +85,14 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
         if not store(new, a, gid[b], -1, xi):
             stats[ST_OVERFLOW] += 1
-        force[a, 0] += -fn * nx + ft * tx
+        fx = -fn * nx + ft * tx
+        force[a, 0] += fx
         force[a, 1] += -fn * ny + ft * ty
         torque[a] += lever_a * ft
         stats[ST_CONTACTS] += 1
         # each pair is seen from both sides: half its energy terms on each
         note_energy(energy, 0.5, u, p, stick, slip)
+        note_seam_work(energy, rows.vel_jump, b, fx)
         note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
     for a in range(n_own):
         if old.count[a]:

@@ -19,14 +19,18 @@ from numba import njit
 # normal dashpot power [W] now; energy the tangential forces took this step [J] in sticking
 # contacts and in sliding ones, and minus the negative part of the latter; tangential spring
 # energy lost with contacts that ended [J]; the power of each wall on the grains [W] (bottom,
-# top). The kinetic energy [J] is summed when the books read it. EN_WALL_IN only in the
-# running sums of `fold`: the sum over steps of |wall power|, wall by wall.
+# top; with Lees-Edwards, the power of the seam through the pairs across it, below and above).
+# The kinetic energy [J] is summed when the books read it. EN_WALL_IN only in the running sums
+# of `fold`: the sum over steps of |wall power|, wall by wall. EN_SEAM_FOLD(_TOP): the kinetic
+# energy [J] the Lees-Edwards seam gave the grains folded through it this step (their x
+# velocity jumps by -+gamma_dot L_y), at the bottom and the top; EN_SEAM_IN only in the running
+# sums: the sum of its magnitudes.
 EN_SPRING, EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, \
-    EN_KINETIC, EN_WALL_POWER, EN_WALL_POWER_TOP, EN_WALL_IN = range(10)
-ENERGY_TERMS = 10
-# the rows the books integrate over steps (analysis/energy.py)
+    EN_KINETIC, EN_WALL_POWER, EN_WALL_POWER_TOP, EN_WALL_IN, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, EN_SEAM_IN = range(13)
+ENERGY_TERMS = 13
+# the rows the books sum (energies) or integrate (powers) over steps (recorders/energy.py)
 SUMMED = (EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, EN_WALL_POWER,
-          EN_WALL_POWER_TOP)
+          EN_WALL_POWER_TOP, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP)
 
 E_LOW = -1152            # weight of bin 0: below the smallest subnormal, 2^-1074 = 2^(-1127 + 53)
 BINS = 70                # up to 2^(32 * 70 - 1152) = 2^1088, above the largest double
@@ -106,6 +110,19 @@ def fold(step, run):
         if power != 0.0:
             exact_add(run, EN_WALL_IN, abs(power))
     _normalise(run, EN_WALL_IN)
+    for row in (EN_SEAM_FOLD, EN_SEAM_FOLD_TOP):  # each side's folds are on the one strip there
+        energy = _value(step, row)
+        if energy != 0.0:
+            exact_add(run, EN_SEAM_IN, abs(energy))
+    _normalise(run, EN_SEAM_IN)
+
+
+@njit(cache=True)
+def seam_fold_energy(rows, mass, vx_old, vx_new, acc, row):
+    """acc[row] += the kinetic energy the x velocity change vx_old -> vx_new gave the grains
+    `rows` (exactly, as every ledger term)."""
+    for i in rows:
+        exact_add(acc, row, 0.5 * mass[i] * (vx_new[i] * vx_new[i] - vx_old[i] * vx_old[i]))
 
 
 @njit(inline="always")
