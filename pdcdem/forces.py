@@ -95,7 +95,7 @@ class ContactForces:
             sums = tuple(Sums(force=g.force, torque=g.torque, contact_points=sim.contact_points,
                               point_force=point_force, point_alpha=point_alpha, wall_force=sim.wall_force,
                               stats=stats, energy=energy))
-            old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi)  # History's order
+            old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)  # History's order
             if self.dcdem:
                 sim.point_force, sim.point_alpha = point_force, point_alpha
                 # surface points are placed by the kernels, for the grains that need them this step
@@ -107,7 +107,7 @@ class ContactForces:
                 # the energy of the springs of contacts that ended this step goes to the ledger in
                 # both the pair and the wall kernel (history.note_dropped)
                 self.kernel(self._rows, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
-        old = (g.h_n, g.h_partner, g.h_point, g.h_xi)
+        old = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists
         return stats, energy
@@ -121,7 +121,7 @@ class ContactForces:
         # after a migration the count changed: the spare lists resized in their own memory
         # where it holds them, new rows empty (history.empty's values)
         if len(spare[0]) != n_own:
-            spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, (0, -9, 0, 0.0)))
+            spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, history.EMPTY_FILL))
         history.clear(spare[0])
         return spare
 

@@ -27,7 +27,7 @@ OWNED = {
     "force": ((2,), np.float64), "torque": ((), np.float64),
     "points": (("P", 2), np.float64),
     "h_n": ((), np.int32), "h_partner": (("K",), np.int64), "h_point": (("K",), np.int32),
-    "h_xi": (("K",), np.float64),
+    "h_xi": (("K",), np.float64), "h_w": (("K",), np.float64),
     "pos_ref": ((2,), np.float64),  # position at the last neighbour-list build
 }
 HALO = ("gid", "pos", "vel", "angle", "spin", "radius", "mass", "points")
@@ -146,7 +146,7 @@ class Grains(_Rows):
         return history.empty(len(self), self.slots)
 
     def set_history(self, hist):
-        self.h_n, self.h_partner, self.h_point, self.h_xi = hist
+        self.h_n, self.h_partner, self.h_point, self.h_xi, self.h_w = hist
 
 
 class Halo(_Rows):

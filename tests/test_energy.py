@@ -68,7 +68,7 @@ def test_shear_cell_ledger_with_walls():
     order in dt: about 1e-4 of the energy in play after 1 s at the paper's 15 steps per collision."""
     errs = []
     for spc in (15.0, 30.0):
-        sim = Simulation(load("shear_cell", scene__method="dem", time__t_end=3.0, time__steps_per_collision=spc,
+        sim = Simulation(load("shear_cell", scene__method="dem", time__t_end=1.0, time__steps_per_collision=spc,
                               output__progress=False), MPI.COMM_SELF)
         sim.run()
         s = sim.ledger.summary()
@@ -192,3 +192,14 @@ def test_lees_edwards_books_count_the_work_of_the_seam():
     assert coarse["wall_work"] > 0.05 * coarse["initial_energy"]  # the seam did work
     assert abs(coarse["relative_error"]) < 2e-3  # 9% without the seam's work
     assert abs(coarse["relative_error"]) / abs(fine["relative_error"]) > 3.0
+
+
+def test_dcdem_books_the_energy_of_point_springs_that_end():
+    """A DCDEM point spring that ends takes its share of the pair's booked spring energy with
+    it (its weight alpha_i / sum alpha, half per side): with friction the oblique impact's
+    springs still hold energy at separation, and the books now count it, as DEM's do."""
+    sticky = ledger(150, contact__mu=0.5, contact__e_n=0.5)
+    smooth = ledger(150, contact__mu=0.0, contact__e_n=0.5)
+    assert smooth["springs_dropped"] == 0.0
+    assert sticky["springs_dropped"] > 1e-6 * sticky["initial_energy"]
+    assert sticky["springs_dropped"] < 0.01 * sticky["initial_energy"]

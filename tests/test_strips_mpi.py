@@ -18,7 +18,7 @@ WORLD = MPI.COMM_WORLD
 # strip edge (y = 0.3), the x seam and, with Lees-Edwards, the y seam.
 SMALL = dict(grains__count=120, domain__length_x=0.6, domain__length_y=0.6, initial__fluctuation=0.3,
              output__progress=False)
-STATE = ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n", "h_partner", "h_point", "h_xi")
+STATE = ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n", "h_partner", "h_point", "h_xi", "h_w")
 
 
 def scene(name, method, **keys):
@@ -53,7 +53,7 @@ def crossings(sim):
 def in_use(rows):
     """The spring slots in use only (the others are not state, physics/history.py)."""
     if rows is not None:
-        for f in ("h_partner", "h_point", "h_xi"):
+        for f in ("h_partner", "h_point", "h_xi", "h_w"):
             rows[f] = used_slots(rows["h_n"].astype(int), rows[f])
     return rows
 

@@ -18,7 +18,7 @@ from pdcdem.simulation import Simulation
 COMM = MPI.COMM_SELF
 SMALL = dict(grains__count=120, domain__length_x=0.6, domain__length_y=0.6, initial__fluctuation=0.3,
              output__progress=False)
-STATE = ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n", "h_partner", "h_point", "h_xi")
+STATE = ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n", "h_partner", "h_point", "h_xi", "h_w")
 
 
 def missing_pairs(sim) -> list:
@@ -52,9 +52,9 @@ def check_with_fresh_lists(sim):
 
     def checked(dt_hist):
         g = sim.grains
-        before = [a.copy() for a in (g.h_n, g.h_partner, g.h_point, g.h_xi)]
+        before = [a.copy() for a in (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)]
         real(dt_hist)
-        got = [a.copy() for a in (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi)]
+        got = [a.copy() for a in (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)]
         kept = sim.lists
         asm = sim.asm
         sim.lists = sim.pair_lists(neighbour_lists(asm.pos, asm.radius, asm.gid, len(g), len(asm), sim.margin, sim.reach))
@@ -62,7 +62,7 @@ def check_with_fresh_lists(sim):
         g.set_history(before)
         real(dt_hist)
         sim.lists = kept
-        want = (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi)
+        want = (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)
         got = got[:3] + [used_slots(got[2], a) for a in got[3:]]
         want = want[:3] + tuple(used_slots(want[2], a) for a in want[3:])
         if not all(np.array_equal(x, y) for x, y in zip(got, want)):
@@ -94,7 +94,7 @@ def by_gid(sim, field):
     """A field of the owned grains in global-id order (the rows' order is the spatial sort's,
     which depends on the skin)."""
     g = sim.grains
-    a = used_slots(g.h_n, getattr(g, field)) if field in ("h_partner", "h_point", "h_xi") else getattr(g, field)
+    a = used_slots(g.h_n, getattr(g, field)) if field in ("h_partner", "h_point", "h_xi", "h_w") else getattr(g, field)
     return a[np.argsort(g.gid)]
 
 

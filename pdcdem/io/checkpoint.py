@@ -10,7 +10,7 @@ NAME.checkpoint.h5 (one file, replaced at every snapshot):
                            pos_ref (position at the last list build: a restart rebuilds that
                            build's halo and lists and keeps its rebuild schedule),
                            h_n (tangential springs per grain)
-  /grains/history/<field>  partner, point, xi: the springs of all grains, h_n[i] of them for
+  /grains/history/<field>  partner, point, xi, weight: the springs of all grains, h_n[i] of them for
                            grain i, in id order (compressed-row layout, no empty slots)
   /recorders/<name>/...    recorder state (profile window sums, ...)
 
@@ -34,7 +34,7 @@ import numpy as np
 from .. import __version__
 from .collective import H5Set, id_blocks
 
-FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 2
+FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 3  # 3: the springs' weights (grains/history/weight)
 # checkpoint field -> (Grains attribute, per-grain shape, dtype)
 FIELDS = {
     "gid": ("gid", (), np.int64), "pos": ("pos", (2,), np.float64), "vel": ("vel", (2,), np.float64),
@@ -44,7 +44,8 @@ FIELDS = {
     "torque": ("torque", (), np.float64), "pos_ref": ("pos_ref", (2,), np.float64),
     "h_n": ("h_n", (), np.int32),  # h_n last: the slots follow it
 }
-HISTORY = {"partner": ("h_partner", np.int64), "point": ("h_point", np.int32), "xi": ("h_xi", np.float64)}
+HISTORY = {"partner": ("h_partner", np.int64), "point": ("h_point", np.int32), "xi": ("h_xi", np.float64),
+           "weight": ("h_w", np.float64)}
 # scene keys a restart may change: they do not alter the trajectory
 MAY_CHANGE = ("time.t_end", "scene.description", "output.", "parallel.", "guards.")
 
@@ -140,9 +141,8 @@ class Checkpoint:
             k = h_n[row]
             if k:
                 sl = slice(start[row], start[row] + k)
-                g.h_partner[i, :k] = self.history["partner"][sl]
-                g.h_point[i, :k] = self.history["point"][sl]
-                g.h_xi[i, :k] = self.history["xi"][sl]
+                for name, (src, _) in HISTORY.items():
+                    getattr(g, src)[i, :k] = self.history[name][sl]
         return g
 
 

@@ -25,8 +25,9 @@ Lists = namedtuple("Lists", "owner index touching")
 # Flat walls (n_walls, 3): (y_w, inward normal +1/-1, x velocity); `near` the owned grains
 # that can reach a wall before the next list build
 Walls = namedtuple("Walls", "lines near")
-# Tangential-spring lists (history.py): per grain a count and slots of (partner, point, xi)
-History = namedtuple("History", "count partner point xi")
+# Tangential-spring lists (history.py): per grain a count and slots of (partner, point, xi,
+# weight: the spring's share of its contact's energy in the ledger)
+History = namedtuple("History", "count partner point xi weight")
 # What the kernels write: force and torque per owned grain, surface points in contact per
 # grain, per-point forces and weights (impact diagnostics; empty when not recorded), the
 # reaction on each wall, the step's statistics (ST_*) and its energy-ledger accumulator

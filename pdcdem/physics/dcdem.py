@@ -24,7 +24,7 @@ from ..contact.law import (Law, damping_n, dashpot_power, normal_energy, normal_
                            tangential_energy, tangential_energy_change, tangential_force)
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
                       Sums, Surface, Walls, note_overlap, note_seam_work, point_velocity)
-from .history import recall, store
+from .history import note_dropped, recall, share_out, store
 from .ledger import note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
 from .walls import dcdem_wall_forces
@@ -197,6 +197,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 place_grain(pos, angle, radius, b, table_c, table_s, points)
                 placed[b] = 1
         c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+        first = new.count[a]  # this pair's springs are stored from here
         sum_al = 0.0
         sum_fx = 0.0
         sum_fy = 0.0
@@ -273,7 +274,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 sum_s += loss
             else:
                 sum_r += loss
-            if not store(new, a, gid[b], i, xi):
+            if not store(new, a, gid[b], i, xi, al_sum):
                 stats[ST_OVERFLOW] += 1
             fx_i = -fn_i * nix + ft_i * tix
             fy_i = -fn_i * niy + ft_i * tiy
@@ -288,6 +289,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 point_alpha[a, i] += al_sum
         if n_contact == 0:
             continue
+        share_out(new, a, first, sum_al)
         fx = sum_fx / sum_al
         force[a, 0] += fx
         force[a, 1] += sum_fy / sum_al
@@ -302,3 +304,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
             if overlap > reach:
                 stats[ST_LOST_CENTRE] += 1
+    # the energy of the point springs whose contact ended this step (history.note_dropped)
+    for a in range(rows.n_own):
+        if old.count[a]:
+            note_dropped(a, old, new, False, law, energy)

@@ -83,7 +83,7 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
         xi_old = recall(old, a, gid[b], -1)
         fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
-        if not store(new, a, gid[b], -1, xi):
+        if not store(new, a, gid[b], -1, xi, 1.0):
             stats[ST_OVERFLOW] += 1
         fx = -fn * nx + ft * tx
         force[a, 0] += fx

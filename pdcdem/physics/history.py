@@ -17,9 +17,12 @@ WALL_TOP = -2
 
 
 def empty(n, slots):
-    """(count, partner, point, xi) arrays for n grains."""
+    """(count, partner, point, xi, weight) arrays for n grains (bundles.History)."""
     return (np.zeros(n, np.int32), np.full((n, slots), -9, np.int64),
-            np.zeros((n, slots), np.int32), np.zeros((n, slots)))
+            np.zeros((n, slots), np.int32), np.zeros((n, slots)), np.zeros((n, slots)))
+
+
+EMPTY_FILL = (0, -9, 0, 0.0, 0.0)  # empty()'s values, field by field
 
 
 def clear(n_n):
@@ -40,16 +43,26 @@ def recall(old, a, partner, point):
 
 
 @njit(inline="always")
-def store(new, a, partner, point, xi):
-    """Append a slot; returns False when the grain's slots are full."""
+def store(new, a, partner, point, xi, weight):
+    """Append a slot; returns False when the grain's slots are full. weight: the spring's share
+    of its contact's energy in the ledger (1 for DEM; alpha_i / sum alpha for a DCDEM point)."""
     s = new.count[a]
     if s >= new.partner.shape[1]:
         return False
     new.partner[a, s] = partner
     new.point[a, s] = point
     new.xi[a, s] = xi
+    new.weight[a, s] = weight
     new.count[a] = s + 1
     return True
+
+
+@njit(inline="always")
+def share_out(new, a, first, total):
+    """Divide the weights of grain a's slots from `first` on (one contact's, just stored)
+    by `total`, the contact's sum of alpha: each becomes alpha_i / sum alpha."""
+    for s in range(first, new.count[a]):
+        new.weight[a, s] /= total
 
 
 @njit(inline="always")
@@ -57,7 +70,9 @@ def note_dropped(a, old, new, walls, law, energy):
     """Energy ledger: the stored energy of grain a's springs in the old lists that its new
     list no longer holds (contacts that ended this step, their energy lost with them), into
     energy[EN_SPRINGS_DROPPED]; the wall springs if `walls`, else the grain-pair springs.
-    Half for a grain partner (both grains of a pair hold a copy), all of it for a wall.
+    Each spring's energy as the ledger booked it: times its weight (its share of its contact's
+    alpha-weighted mean in DCDEM), half for a grain partner (a pair's energy is booked half
+    from each side), all of it for a wall.
     Called by the kernel that has just written a's new slots of that kind (the exact sum
     does not depend on the order), which spares a pass of its own over every grain."""
     for s in range(old.count[a]):
@@ -71,4 +86,4 @@ def note_dropped(a, old, new, walls, law, energy):
                 break
         if not kept:
             share = 1.0 if walls else 0.5
-            exact_add(energy, EN_SPRINGS_DROPPED, share * tangential_energy(law, old.xi[a, s]))
+            exact_add(energy, EN_SPRINGS_DROPPED, share * old.weight[a, s] * tangential_energy(law, old.xi[a, s]))

@@ -13,7 +13,7 @@ from numba import njit
 from ..contact.law import Law, contact, damping_n
 from .bundles import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, note_overlap, point_velocity
 from .dem import dem_pair_forces
-from .history import note_dropped, recall, store
+from .history import note_dropped, recall, share_out, store
 from .ledger import EN_WALL_POWER, exact_add, note_energy
 from .surface import arc_range, place_grain
 
@@ -70,7 +70,7 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
             partner = -1 - w
             xi_old = recall(old, a, partner, -1)
             fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
-            if not store(new, a, partner, -1, xi):
+            if not store(new, a, partner, -1, xi, 1.0):
                 stats[ST_OVERFLOW] += 1
             note_energy(energy, 1.0, u, p, stick, slip)
             fx, fy = ft * tx, -fn * ny
@@ -113,6 +113,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
             tx = -ny
             c_n = damping_n(law, mass[a])
             partner = -1 - w
+            first = new.count[a]
             sum_al = 0.0
             sum_fx = 0.0
             sum_fy = 0.0
@@ -136,7 +137,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
                 vt = (vx - u_w) * tx
                 xi_old = recall(old, a, partner, i)
                 fn, ft, xi, u, p, stick, slip = contact(law, c_n, dx, vn, xi_old, vt, dt)
-                if not store(new, a, partner, i, xi):
+                if not store(new, a, partner, i, xi, al):
                     stats[ST_OVERFLOW] += 1
                 sum_al += al
                 sum_fx += al * ft * tx
@@ -149,6 +150,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
                 n_contact += 1
             if n_contact == 0:
                 continue
+            share_out(new, a, first, sum_al)
             fx, fy = sum_fx / sum_al, sum_fy / sum_al
             force[a, 0] += fx
             force[a, 1] += fy
