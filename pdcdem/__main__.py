@@ -20,6 +20,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 DEFAULT_SCENE = "demo"
+TEST_FAULT = "PDCDEM_TEST_FAULT"  # a test hook: see simulation.TestFault
 
 
 def _parser(studies: bool = False) -> argparse.ArgumentParser:
@@ -54,13 +55,18 @@ def _parser(studies: bool = False) -> argparse.ArgumentParser:
 def prepare_run(args, comm) -> SimpleNamespace:
     """The simulation and its recorders, as the scene declares them; with --restart, the
     state, the recorders and the output file continue from the checkpoint."""
+    import os
+
     from . import scene as scn
-    from .io.checkpoint import Checkpoints, read_checkpoint
-    from .io.h5md import Output, Snapshots
-    from .simulation import Simulation
+    from .io.checkpoint import read_checkpoint
+    from .io.h5md import Output
+    from .recorders import Checkpoints, Snapshots
+    from .simulation import Simulation, TestFault
 
     s = scn.load(args.scene, args.overrides)
-    sim = Simulation(s, comm)
+    # the failure tests' hook for a run under mpiexec (tests/test_strips.py): RANK:STEP:nan|raise
+    fault = os.environ.get(TEST_FAULT)
+    sim = Simulation(s, comm, fault=TestFault.parse(fault) if fault else None)
     ckpt = None
     if getattr(args, "restart", None):
         if args.out is not None:
@@ -77,13 +83,13 @@ def prepare_run(args, comm) -> SimpleNamespace:
     sim.add_recorder(snapshots)
     impact = None
     if s["output.profiles"]:
-        from .analysis.profiles import Profiles
+        from .recorders import Profiles
         profiles = Profiles(sim, output)
         if ckpt is not None and "profiles" in ckpt.recorders:
             profiles.restore(ckpt.recorders["profiles"])
         sim.add_recorder(profiles)
     if s["output.impact"]:
-        from .analysis.impact import ImpactRecorder
+        from .recorders import ImpactRecorder
         impact = ImpactRecorder(s["output.surface_force_time"])
         sim.add_recorder(impact)
     checkpoints = Checkpoints(output, snapshots)  # last: it saves the other recorders' state
@@ -94,7 +100,7 @@ def prepare_run(args, comm) -> SimpleNamespace:
 
 def write_energy(run):
     """Collective: the energy ledger's time series and summary -> /observables/energy."""
-    from .analysis.energy import __doc__ as definition
+    from .recorders.energy import __doc__ as definition
     ledger, rank0 = run.sim.ledger, run.sim.strips.rank == 0
     run.output.observable("energy", ledger.series() if rank0 else None,
                           dict(ledger.summary(), definition=definition) if rank0 else None)

@@ -78,7 +78,8 @@ def run_case(args) -> dict | None:
     from mpi4py import MPI
 
     from . import scene as scn
-    from .io.h5md import Output, Snapshots
+    from .io.h5md import Output
+    from .recorders import Snapshots
     from .physics.dem import ST_CONTACTS
     from .simulation import Simulation
 

@@ -4,6 +4,7 @@ Every rank builds the same global state from the seed and keeps its own strip's 
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -116,3 +117,56 @@ def check_no_overlap(pos, radius, length_x=None):
             raise SceneError(f"initial grains {a} and {gid[b]} overlap by {radius[a] + radius[b] - d:.3g} m; "
                              "move them apart (initial.gap) or lower grains.count")
 
+
+
+@dataclasses.dataclass
+class InitialState:
+    """Grains to start from, global ids 0..N-1 in row order: positions pos (N, 2) [m],
+    velocities vel (N, 2) [m/s], radii radius (N,) [m], and optionally angles angle (N,)
+    [rad] and spins spin (N,) [rad/s] (zero if omitted). Masses and moments of inertia follow
+    from the scene (grains.density, grains.mass_model). The arrays are taken as given:
+    overlapping grains start pushing apart (the guards stop an overlap beyond
+    guards.max_overlap_fraction)."""
+    pos: np.ndarray
+    vel: np.ndarray
+    radius: np.ndarray
+    angle: np.ndarray | None = None
+    spin: np.ndarray | None = None
+
+    def __post_init__(self):
+        self.pos = np.array(self.pos, np.float64, ndmin=2)
+        n = len(self.pos)
+        self.vel = np.array(self.vel, np.float64, ndmin=2)
+        self.radius = np.array(self.radius, np.float64, ndmin=1)
+        shapes = {"pos": (n, 2), "vel": (n, 2), "radius": (n,)}
+        for name in ("angle", "spin"):
+            if getattr(self, name) is not None:
+                setattr(self, name, np.array(getattr(self, name), np.float64, ndmin=1))
+                shapes[name] = (n,)
+        for name, shape in shapes.items():
+            a = getattr(self, name)
+            if a.shape != shape:
+                raise ValueError(f"InitialState: {name} has shape {a.shape}, expected {shape} "
+                                 f"(pos has {n} grains)")
+            if not np.isfinite(a).all():
+                raise ValueError(f"InitialState: {name} has non-finite values")
+        if n == 0:
+            raise ValueError("InitialState: no grains (pos is empty)")
+        if not (self.radius > 0).all():
+            raise ValueError("InitialState: every radius must be > 0")
+
+
+def from_scene(s: Scene) -> InitialState:
+    """The initial state the scene declares (initial.kind), checked for overlaps."""
+    if s["initial.kind"] == "impact_pair":
+        if s["domain.y_boundary"] != "none":
+            raise SceneError(f"{s.source}: initial.kind = 'impact_pair' needs domain.y_boundary = 'none'")
+        pos, vel, radius = impact_pair(s)
+        check_no_overlap(pos, radius)
+    else:
+        if s["domain.y_boundary"] == "none":
+            raise SceneError(f"{s.source}: initial.kind = 'random_pack' needs domain.y_boundary = "
+                             "'walls' or 'lees_edwards'")
+        pos, vel, radius = random_pack(s)
+        check_no_overlap(pos, radius, s["domain.length_x"])
+    return InitialState(pos, vel, radius)

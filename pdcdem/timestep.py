@@ -26,6 +26,58 @@ from .physics.law import damping_beta
 DT_SAFETY = 0.75  # dt may be at most this fraction of the linear limit (refusal and warning)
 
 
+def contact_time(k_n, e_n, m_eff):
+    """Analytic duration of a linear spring-dashpot contact (docs/model.md)."""
+    beta = damping_beta(e_n)
+    omega = math.sqrt(k_n / m_eff) * math.sqrt(1.0 - 0.25 * beta * beta)
+    return math.pi / omega
+
+
+def choose(scene, k_t: float, ct_ratio: float, mass, inertia, radius, safety: float = DT_SAFETY):
+    """(dt, t_contact, warning or None) of a scene with these grains: dt from
+    time.steps_per_collision and the stiffest (lightest) pair, or the explicit time.dt,
+    checked against the linear stability limit of the code's own scheme: refused
+    (SceneError) above `safety` of the limit of two of the lightest grains in contact
+    (sticking, with mu > 0, where contacts can last: more than two grains, or walls); a
+    warning above `safety` of the limit of a dense pack of them. safety = inf checks
+    nothing (a study looking for the real blow-up)."""
+    from .scene import SceneError
+    s = scene
+    c = s.contact
+    light = np.sort(mass)[:2]
+    m_eff = light[0] * light[1] / (light[0] + light[1]) if len(mass) > 1 else mass[0]
+    t_c = contact_time(c.k_n, c.e_n, m_eff)
+    dt = s["time.dt"] if s["time.dt"] is not None else t_c / s["time.steps_per_collision"]
+    if not math.isfinite(safety):
+        return dt, t_c, None
+    k = int(np.argmin(mass))
+    grain = (float(radius[k]), float(mass[k]), float(inertia[k]))
+    law = dict(k_n=c.k_n, k_t=float(k_t), e_n=c.e_n, ct_ratio=float(ct_ratio))
+    integrator = s["time.integrator"]
+    lasting = len(mass) > 2 or s["domain.y_boundary"] == "walls"
+    sticking = lasting and c.mu > 0
+    limit = safety * pair_limit(law, grain, integrator, sticking)
+    key = "time.dt" if s["time.dt"] is not None else "time.steps_per_collision"
+    if dt > limit:
+        raise SceneError(
+            f"{s.source}: {key} gives dt = {dt:.4g} s, above the explicit stability limit {limit:.4g} s "
+            f"({safety} of the linear limit of {integrator} for two of the lightest grains in "
+            f"{'sticking ' if sticking else ''}contact); use time.dt <= {limit:.4g} s or "
+            f"time.steps_per_collision >= {math.ceil(t_c / limit)} (docs/stability)")
+    warning = None
+    if len(mass) > 2:
+        pack = pack_limit(law, grain, integrator, c.mu > 0, below=dt / safety)
+        if pack is not None:
+            contacts = "sticking" if c.mu > 0 else "frictionless"
+            warning = (
+                f"warning: dt = {dt:.4g} s is above {safety} of the linear stability limit "
+                f"{pack:.4g} s of a dense hexagonal pack of these grains ({contacts} contacts, {integrator}): "
+                f"a crowded region may become unstable (the guards stop a blow-up); "
+                f"time.steps_per_collision >= {math.ceil(t_c / (safety * pack))} keeps below it "
+                "(docs/stability)")
+    return dt, t_c, warning
+
+
 # ---- configurations: grain centres and radii between walls at y = 0 and y = length_y, periodic in x
 def pair(r: float, strain: float = 0.005) -> dict:
     """Two grains of radius r in contact, far from the walls."""

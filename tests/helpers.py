@@ -4,7 +4,7 @@ import math
 from mpi4py import MPI
 
 from pdcdem import scene as scn
-from pdcdem.analysis.impact import ImpactRecorder
+from pdcdem.recorders import ImpactRecorder
 from pdcdem.simulation import Simulation, contact_time
 
 

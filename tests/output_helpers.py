@@ -8,6 +8,7 @@ import numpy as np
 
 from pdcdem.__main__ import finish_run, prepare_run
 from pdcdem.io import collective
+from pdcdem.recorders import Periodic, Recorder
 
 WRITERS = ["virtual"] + (["mpio"] if collective.has_mpio() else [])
 
@@ -17,21 +18,16 @@ SHEAR = ["time.t_end=0.03", "initial.fluctuation=0.2", "output.snapshot_every=0.
          "output.profile_window=0.01", "output.progress=false"]
 
 
-class StopAt:
+class StopAt(Recorder):
     """Asks for a stop on one rank only after `step`, as a SIGTERM delivered to one rank would."""
 
     def __init__(self, step, rank):
+        super().__init__(Periodic(step))
         self.step, self.rank = step, rank
 
-    def start(self, sim):
-        pass
-
-    def after_step(self, sim):
+    def record(self, sim):
         if sim.step_count == self.step and sim.strips.rank == self.rank:
             sim.request_stop()
-
-    def finish(self, sim):
-        pass
 
 
 def run(comm, scene, overrides, out=None, restart=None, writer=None, stop=None, monkeypatch=None):

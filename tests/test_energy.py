@@ -1,4 +1,4 @@
-"""The energy ledger (pdcdem/analysis/energy.py): tight for DEM, measured (not hidden) for DCDEM,
+"""The energy ledger (pdcdem/recorders/energy.py): tight for DEM, measured (not hidden) for DCDEM,
 stored with the output and shown in the progress line."""
 import os
 import subprocess

@@ -7,7 +7,8 @@ import pytest
 from mpi4py import MPI
 
 from helpers import load
-from pdcdem.analysis.profiles import Profiles, ProfileAccumulator, bin_overlaps, disk_strip_area
+from pdcdem.analysis.profiles import ProfileAccumulator, bin_overlaps, disk_strip_area
+from pdcdem.recorders import Profiles
 from pdcdem.scene import SceneError
 from pdcdem.simulation import Simulation
 

@@ -246,8 +246,9 @@ def _launcher():
 def test_failure_on_one_rank_ends_all_ranks(tmp_path, case):
     """Under mpiexec -n 2, a failure ends every rank promptly with a non-zero exit and a
     message naming the rank and the cause. raise/nan: an exception or a NaN velocity on rank 1
-    only (PDCDEM_TEST_FAULT; no scene input fails on a single rank); overlap: a real input
-    (soft grains driven together) stopped by the collective guard."""
+    only (the CLI's PDCDEM_TEST_FAULT, a simulation.TestFault; no scene input fails on a
+    single rank); overlap: a real input (soft grains driven together) stopped by the
+    collective guard."""
     args = ["run", "shear_cell", "--set", "scene.method=dem", "--set", "grains.count=60",
             "--set", "output.progress=false", "--set", "time.t_end=2.0", "-o", str(tmp_path / "out")]
     env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", PYTHONPATH=str(ROOT))
@@ -262,7 +263,7 @@ def test_failure_on_one_rank_ends_all_ranks(tmp_path, case):
     assert p.returncode != 0, p.stdout + err
     if case == "raise":
         assert "pdcdem (rank 1/2): unexpected failure" in err, p.stdout + err
-        assert "RuntimeError: PDCDEM_TEST_FAULT: fault injected at step 20" in err, p.stdout + err
+        assert "RuntimeError: test fault: fault injected at step 20" in err, p.stdout + err
         return
     assert p.returncode == 3, err
     for rank in (0, 1):  # the collective guard stops every rank with the same message

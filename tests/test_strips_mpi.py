@@ -11,6 +11,7 @@ from helpers import used_slots
 
 from pdcdem import scene as scn
 from pdcdem.parallel.strips import DecompositionError
+from pdcdem.recorders import AtStart, Periodic, Recorder
 from pdcdem.simulation import Simulation
 
 WORLD = MPI.COMM_WORLD
@@ -25,23 +26,22 @@ def scene(name, method, **keys):
     return scn.load(name).with_values(scene__method=method, **{**SMALL, **keys})
 
 
-class GidCheck:
-    """After every step: the global ids of all ranks' grains are exactly 0..N-1, once each."""
+class GidCheck(Recorder):
+    """At the start and after every step: the global ids of all ranks' grains are exactly
+    0..N-1, once each."""
 
     def __init__(self):
+        super().__init__(Periodic(1) | AtStart())
         self.bad_steps = []
 
-    def start(self, sim):
+    def attach(self, sim):
         self.n = int(sim.strips.sum([len(sim.grains)])[0])
-        self.after_step(sim)
+        super().attach(sim)
 
-    def after_step(self, sim):
+    def record(self, sim):
         ids = sim.strips.gather_rows(sim.grains.gid.astype(float))
         if ids is not None and not np.array_equal(np.sort(ids), np.arange(self.n)):
             self.bad_steps.append(sim.step_count)
-
-    def finish(self, sim):
-        pass
 
 
 def crossings(sim):

@@ -11,6 +11,7 @@ from mpi4py import MPI
 from output_helpers import SHEAR, assert_same_datasets, run
 
 from pdcdem.io.checkpoint import read_checkpoint
+from pdcdem.operations.neighbours import pair_lists
 from pdcdem.physics.dem import ST_CONTACTS
 from pdcdem.physics.neighbours import neighbour_lists
 from pdcdem.simulation import Simulation
@@ -57,7 +58,7 @@ def check_with_fresh_lists(sim):
         got = [a.copy() for a in (g.force, g.torque, g.h_n, g.h_partner, g.h_point, g.h_xi)]
         kept = sim.lists
         asm = sim.asm
-        sim.lists = sim.pair_lists(neighbour_lists(asm.pos, asm.radius, asm.gid, len(g), len(asm), sim.margin, sim.reach))
+        sim.lists = pair_lists(neighbour_lists(asm.pos, asm.radius, asm.gid, len(g), len(asm), sim.margin, sim.reach))
         assert len(sim.lists[1]) < len(kept[1])  # the skin really widened the kept lists
         g.set_history(before)
         real(dt_hist)
@@ -157,14 +158,14 @@ def test_the_guard_predicts_the_displacement_the_next_drift_gives(name, integrat
     from pdcdem.physics.neighbours import max_displacement
     sim = Simulation(load(name, scene__method="dem", time__integrator=integrator, **SMALL), COMM)
     seen = []
-    due = sim._rebuild_due
+    due = sim.neighbours.rebuild_due
 
     def checked():
         g = sim.grains
-        seen.append((sim._moved_next, max_displacement(g.pos, g.pos_ref, len(g))))
+        seen.append((sim.neighbours.predicted_move, max_displacement(g.pos, g.pos_ref, len(g))))
         return due()
 
-    sim._rebuild_due = checked
+    sim.neighbours.rebuild_due = checked
     sim.run(300)
     assert len(seen) == 300 and sim.rebuilds >= 5
     assert all(predicted == actual for predicted, actual in seen), [s for s in seen if s[0] != s[1]][:3]

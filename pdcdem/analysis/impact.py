@@ -9,83 +9,31 @@ from __future__ import annotations
 
 import numpy as np
 
-FIELDS = ("gid", "pos", "vel", "spin", "force", "torque")
 
-
-class ImpactRecorder:
-    wants_point_forces = True
-
-    def __init__(self, surface_force_time: float):
-        self.surface_force_time = surface_force_time
-        self.rows = []
-        self.surface = None
-        self.surface_taken = False  # the same on every rank: _surface gathers collectively
-        self.summary = None
-
-    def start(self, sim):
-        self._record(sim)
-
-    def after_step(self, sim):
-        self._record(sim)
-        if not self.surface_taken and sim.t >= self.surface_force_time and sim.dcdem:
-            self.surface_taken = True
-            self._surface(sim)
-
-    def _record(self, sim):
-        g = sim.grains
-        cp = sim.contact_points if len(sim.contact_points) == len(g) else np.zeros(len(g))
-        cols = np.c_[g.gid, g.pos, g.vel, g.spin, g.force, g.torque, cp, g.radius, g.mass] if len(g) else np.zeros((0, 12))
-        rows = sim.strips.gather_rows(cols)
-        if rows is not None:
-            rows = rows[np.argsort(rows[:, 0])]
-            self.rows.append((sim.t, rows))
-
-    def _surface(self, sim):
-        """F_A^i and alpha_A^i along the surface of each grain at surface_force_time (Fig. 7-8)."""
-        g = sim.grains
-        cols = np.zeros((0, 5))
-        if len(g):
-            n_p = sim.n_points
-            theta = g.angle[:, None] + 2 * np.pi * np.arange(n_p)[None, :] / n_p
-            normal = np.stack([np.cos(theta), np.sin(theta)], -1)
-            fn = -np.sum(sim.point_force * normal, -1)
-            ft = sim.point_force[..., 1] * normal[..., 0] - sim.point_force[..., 0] * normal[..., 1]
-            cols = np.c_[np.repeat(g.gid, n_p), theta.ravel(), fn.ravel(), ft.ravel(), sim.point_alpha.ravel()]
-        rows = sim.strips.gather_rows(cols)
-        if rows is not None:
-            rows = rows[np.argsort(rows[:, 0], kind="stable")]  # by grain id, points in order
-            self.surface = {"time": sim.t, "gid": rows[:, 0].astype(int), "angle": rows[:, 1],
-                            "normal_force": rows[:, 2], "tangential_force": rows[:, 3], "alpha": rows[:, 4]}
-
-    def traces(self) -> dict:
-        t = np.array([r[0] for r in self.rows])
-        a = np.stack([r[1] for r in self.rows])  # (steps, 2 grains, cols)
-        x1, x2 = a[:, 0, 1:3], a[:, 1, 1:3]
-        sep = x1 - x2
-        d = np.linalg.norm(sep, axis=1)
-        n = sep / d[:, None]
-        tan = np.c_[-n[:, 1], n[:, 0]]
-        f2 = a[:, 1, 6:8]
-        f1 = a[:, 0, 6:8]
-        return {
-            "time": t,
-            "normal_force": -np.sum(f2 * n, 1),
-            "tangential_force": np.sum(f2 * tan, 1),
-            "overlap": a[:, 0, 10] + a[:, 1, 10] - d,
-            "normal": n,
-            "points_in_contact_1": a[:, 0, 9],
-            "points_in_contact_2": a[:, 1, 9],
-            "force_sum": np.linalg.norm(f1 + f2, axis=1),  # pair-force asymmetry (0 for DEM)
-            "velocity_1": a[:, 0, 3:5], "velocity_2": a[:, 1, 3:5],
-            "spin_1": a[:, 0, 5], "spin_2": a[:, 1, 5],
-        }
-
-    def finish(self, sim):
-        if sim.strips.rank != 0:
-            return
-        tr = self.traces()
-        self.summary = summarise(tr, self.rows[0][1])
-
+def traces(rows: list) -> dict:
+    """Time series of the pair from the recorder's rows: (t, [2 grains x (gid, pos, vel,
+    spin, force, torque, points in contact, radius, mass)]) per step."""
+    t = np.array([r[0] for r in rows])
+    a = np.stack([r[1] for r in rows])  # (steps, 2 grains, cols)
+    x1, x2 = a[:, 0, 1:3], a[:, 1, 1:3]
+    sep = x1 - x2
+    d = np.linalg.norm(sep, axis=1)
+    n = sep / d[:, None]
+    tan = np.c_[-n[:, 1], n[:, 0]]
+    f2 = a[:, 1, 6:8]
+    f1 = a[:, 0, 6:8]
+    return {
+        "time": t,
+        "normal_force": -np.sum(f2 * n, 1),
+        "tangential_force": np.sum(f2 * tan, 1),
+        "overlap": a[:, 0, 10] + a[:, 1, 10] - d,
+        "normal": n,
+        "points_in_contact_1": a[:, 0, 9],
+        "points_in_contact_2": a[:, 1, 9],
+        "force_sum": np.linalg.norm(f1 + f2, axis=1),  # pair-force asymmetry (0 for DEM)
+        "velocity_1": a[:, 0, 3:5], "velocity_2": a[:, 1, 3:5],
+        "spin_1": a[:, 0, 5], "spin_2": a[:, 1, 5],
+    }
 
 def contact_window(t, overlap, force):
     """Start and end of contact. By overlap zero crossings (linearly interpolated) when the

@@ -224,33 +224,3 @@ def _same_scene(ck: Checkpoint, scene):
 
 def _first_line(e) -> str:
     return str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-
-
-class Checkpoints:
-    """Recorder, added after all others so that it saves their state after the step: a
-    checkpoint whenever a snapshot was written this step, and at the end (or a stop)."""
-
-    def __init__(self, output, snapshots):
-        self.output, self.snapshots = output, snapshots
-        self.path = checkpoint_path(output.path)
-        self.last_step = None
-        self.seconds = 0.0
-
-    def start(self, sim):
-        pass  # a fresh run starts from its scene, a restart from the checkpoint itself
-
-    def after_step(self, sim):
-        if self.snapshots.last_step == sim.step_count:
-            self.write(sim)
-
-    def finish(self, sim):
-        if self.last_step != sim.step_count:
-            self.write(sim)
-
-    def write(self, sim):
-        import time
-        t0 = time.perf_counter()
-        states = {r.checkpoint_name: r.checkpoint_state() for r in sim.recorders if hasattr(r, "checkpoint_name")}
-        write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name)
-        self.last_step = sim.step_count
-        self.seconds += time.perf_counter() - t0

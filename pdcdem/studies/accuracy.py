@@ -171,7 +171,7 @@ def run_impact(case: str, p: Point) -> float:
     """Run one impact point once; fills p.values/p.ledger the first time; returns wall time."""
     from mpi4py import MPI
 
-    from ..analysis.impact import ImpactRecorder
+    from ..recorders import ImpactRecorder
     from ..simulation import Simulation, SimulationError, contact_time
     name, keys = impact_keys(case, p)
     s = _scene(name, **keys)
@@ -205,7 +205,7 @@ def run_shear(p: Point, t_end: float, perturb: float = 0.0) -> float:
     """Shear cell to t_end; profiles over the second half. perturb > 0: seeded velocity noise."""
     from mpi4py import MPI
 
-    from ..analysis.profiles import Profiles
+    from ..recorders import Profiles
     from ..simulation import Simulation, SimulationError
     keys = dict(scene__method=p.method, time__integrator=p.integrator, time__steps_per_collision=float(p.spc),
                 time__t_end=t_end, output__profile_every=0.01, output__profile_window=0.5 * t_end,
@@ -645,7 +645,7 @@ def _discussion(res: dict, plan: Plan) -> str:
 
 
 def _ledger_section(res: dict, plan: Plan, out: Path, plt) -> str:
-    text = ["## Energy ledger\n\nEvery run keeps the ledger (`pdcdem/analysis/energy.py`): kinetic + spring energy, "
+    text = ["## Energy ledger\n\nEvery run keeps the ledger (`pdcdem/recorders/energy.py`): kinetic + spring energy, "
             "wall work, dashpot and friction dissipation; its balance error is printed in the progress line and stored "
             "in the output (`/observables/energy`). DEM's balance error is the time-integration error and goes to zero "
             "with dt; DCDEM's pair force is not the gradient of the spring energy the ledger defines for it (the "

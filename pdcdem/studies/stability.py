@@ -21,7 +21,6 @@ cost), which are launched with the MPI launcher as `python -m pdcdem.studies.sta
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import math
 import os
@@ -36,6 +35,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import timestep
+from ..recorders import Periodic, Recorder
 from ..timestep import bisect_dt, linear_limit
 from .accuracy import ROOT, header
 
@@ -48,37 +48,14 @@ def scene(name="shear_cell", **keys):
     return scn.load(name).with_values(output__progress=False, **keys)
 
 
-def given_state(s, pos, vel, radius, spin=None, comm=None):
+def given_state(s, pos, vel, radius, spin=None, comm=None, dt_safety=timestep.DT_SAFETY):
     """A Simulation of scene s started from the given grain state instead of its initial.kind
-    (no overlap check: compressed packs start overlapping on purpose)."""
+    (no overlap check: compressed packs start overlapping on purpose); dt_safety = inf lets a
+    study run beyond the code's dt refusal (to find where the schemes really fail)."""
     from mpi4py import MPI
 
-    from ..simulation import Simulation
-
-    class Given(Simulation):
-        def _initial_state(self):
-            return (np.array(pos, float), np.array(vel, float), np.array(radius, float))
-
-    sim = Given(s, comm or MPI.COMM_SELF)
-    if spin is not None:
-        sim.grains.spin[:] = np.asarray(spin, float)[sim.grains.gid]
-        sim.compute_forces(0.0)
-        sim._guard()
-        sim.ledger.rows.clear()
-        sim.ledger.start(sim)
-    return sim
-
-
-@contextlib.contextmanager
-def no_refusal():
-    """Let a study run beyond the code's dt refusal (to find where the schemes really fail)."""
-    from .. import timestep
-    keep = timestep.DT_SAFETY
-    timestep.DT_SAFETY = math.inf
-    try:
-        yield
-    finally:
-        timestep.DT_SAFETY = keep
+    from ..simulation import InitialState, Simulation
+    return Simulation(s, comm or MPI.COMM_SELF, initial=InitialState(pos, vel, radius, spin=spin), dt_safety=dt_safety)
 
 
 def disk_mass(radius, rho=1000.0):
@@ -87,22 +64,21 @@ def disk_mass(radius, rho=1000.0):
 
 
 # ------------------------------------------------------------------ stiff
-class ContactCounter:
+class ContactCounter(Recorder):
     """Recorder: counts contact onsets (steps where contacts appear after a step without)."""
 
     def __init__(self):
+        super().__init__(Periodic(1))
         self.onsets, self.touching = 0, False
 
-    def start(self, sim):
+    def attach(self, sim):
+        super().attach(sim)
         self.touching = sim.stats[2] > 0
 
-    def after_step(self, sim):
+    def record(self, sim):
         touching = sim.stats[2] > 0  # ST_CONTACTS
         self.onsets += touching and not self.touching
         self.touching = touching
-
-    def finish(self, sim):
-        pass
 
 
 def stiff_bounce(k_n: float, method="dem", integrator="velocity_verlet", spc=1000.0, collisions=100,
@@ -164,20 +140,19 @@ BLOWUP_STEPS = 1500
 GROWTH = 100.0  # kinetic-energy growth that counts as a blow-up (a stable run stays below ~1)
 
 
-class PeakKinetic:
+class PeakKinetic(Recorder):
     """Recorder: the largest kinetic energy seen at any step (summed exactly, collectively)."""
 
     def __init__(self):
+        super().__init__(Periodic(1))
         self.peak = 0.0
 
-    def start(self, sim):
+    def attach(self, sim):
+        super().attach(sim)
         self.peak = sim.kinetic_energy()
 
-    def after_step(self, sim):
+    def record(self, sim):
         self.peak = max(self.peak, sim.kinetic_energy())
-
-    def finish(self, sim):
-        pass
 
 
 def peak_kinetic(cfg, method, integrator, e_n, mu, dt, t_run) -> float:
@@ -186,16 +161,15 @@ def peak_kinetic(cfg, method, integrator, e_n, mu, dt, t_run) -> float:
     from ..simulation import SimulationError
     vel, spin = perturbation(len(cfg["pos"]))
     n_steps = max(1, math.ceil(t_run / dt))
-    with no_refusal():
-        try:
-            sim = given_state(config_scene(cfg, method, integrator, e_n, mu, dt, n_steps), cfg["pos"], vel,
-                              cfg["radius"], spin)
-            peak = PeakKinetic()
-            sim.add_recorder(peak)
-            sim.run(progress=False)
-            return peak.peak
-        except SimulationError:
-            return math.inf
+    try:
+        sim = given_state(config_scene(cfg, method, integrator, e_n, mu, dt, n_steps), cfg["pos"], vel,
+                          cfg["radius"], spin, dt_safety=math.inf)
+        peak = PeakKinetic()
+        sim.add_recorder(peak)
+        sim.run(progress=False)
+        return peak.peak
+    except SimulationError:
+        return math.inf
 
 
 def blows_up(cfg, method, integrator, e_n, mu, dt, t_run, reference) -> bool:
@@ -263,7 +237,7 @@ def impact(name="normal_impact", tail=0.3, **keys):
     """An impact to the end of contact (t_end from the analytic t_c), with its diagnostics."""
     from mpi4py import MPI
 
-    from ..analysis.impact import ImpactRecorder
+    from ..recorders import ImpactRecorder
     from ..simulation import Simulation, contact_time
     s = scene(name, **keys)
     r1, r2 = s["initial.radii"]
@@ -504,7 +478,7 @@ def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> d
     keys = dict(scene__method=method, time__t_end=1e3)
     sim = Simulation(scene(base, **keys), comm)
     sim.run(20, progress=False)  # compile
-    real = sim._guard
+    real = sim.guard.check
 
     def stub():
         """What a step needs without the checks: the statistics and the rebuild test's
@@ -516,15 +490,15 @@ def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> d
             sim.stats, moved = buf[:STATS_SIZE], buf[-1] if moved is not None else None
         else:
             sim.stats = sim._stats_local
-        sim._moved_next = math.sqrt(moved) if moved is not None else None
+        sim.neighbours.predicted_move = math.sqrt(moved) if moved is not None else None
 
     times = {"guard": [], "stub": [], "no_ledger": []}
     guard_own = []
     for _ in range(rounds):
         for kind in ("guard", "stub", "no_ledger"):
-            sim._guard = real if kind != "stub" else stub
+            sim.guard.check = real if kind != "stub" else stub
             if kind == "no_ledger":
-                sim.recorders.remove(sim.ledger)
+                sim.remove_recorder(sim.ledger)
             g0 = sim.timers["guard"]
             comm.Barrier()
             t0 = time.perf_counter()
@@ -532,11 +506,10 @@ def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> d
             t = comm.allreduce(time.perf_counter() - t0, op=MPI.MAX)
             times[kind].append(t / n_steps)
             if kind == "no_ledger":
-                sim.recorders.insert(0, sim.ledger)
-                sim.ledger.last_step = None  # it missed steps: it starts its books again
+                sim.add_recorder(sim.ledger)  # it missed steps: it starts its books again
             if kind == "guard":
                 guard_own.append(comm.allreduce((sim.timers["guard"] - g0) / n_steps, op=MPI.MAX))
-    sim._guard = real
+    sim.guard.check = real
     g, s, nl = (statistics.median(times[k]) for k in ("guard", "stub", "no_ledger"))
     return {"case": name, "ranks": comm.Get_size(), "step_guard": g, "step_stub": s, "step_no_ledger": nl,
             "guard_call": statistics.median(guard_own), "overhead": (g - s) / g, "ledger_overhead": (g - nl) / g}

@@ -28,8 +28,8 @@ The relative error divides by E(0) plus the energy the walls have put in (the in
 
 The books are kept in exact integer sums (physics/ledger.py): each rank adds every step's
 terms to its running sums (`fold`), and the ranks' sums are reduced only at the rows the
-books keep, every `stride` steps. A trapezoid integral over steps b..n is then
-h (p_b + 2 sum_{b<k<=n} p_k - p_n), from the running sum and the ends. So between rows a
+books keep, every `stride` steps (the ledger's `rows` trigger). A trapezoid integral over
+steps b..n is then h (p_b + 2 sum_{b<k<=n} p_k - p_n), from the running sum and the ends. So between rows a
 step costs the books one small kernel and no communication, and every row has the same
 bits on any number of ranks.
 """
@@ -43,40 +43,49 @@ from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WO
                               EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_IN, EN_WALL_POWER, EN_WALL_POWER_TOP,
                               ENERGY_TERMS, accumulator, fold, kinetic_energy, normalise, read_back)
 
+from .base import AtEnd, AtStart, FromStep, Periodic, Recorder
+
 COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "friction_gain",
            "balance_error", "relative_error")
 
 
-class EnergyLedger:
-    """Recorder kept by every Simulation. Adds each step's terms to this rank's running sums
-    and keeps a row every `stride` steps, at most about `max_rows` rows over the planned run,
-    plus the first and last: the rows reduce the sums over the ranks (exactly), and the
-    balance error is taken at them."""
+class EnergyLedger(Recorder):
+    """Recorder kept by every Simulation. Records every step (adds the step's terms to this
+    rank's running sums) and keeps a row at the start, when its `rows` trigger is due (every
+    `stride` steps, at most about `max_rows` rows over the planned run, and every step from
+    the planned last on) and at the end: the rows reduce the sums over the ranks (exactly),
+    and the balance error is taken at them."""
+    name = "energy"
 
     def __init__(self, max_rows: int = 10000):
+        super().__init__(Periodic(1) | AtStart() | AtEnd())
         self.max_rows = max_rows
         self.rows: list[tuple] = []
-        self.last_step = None
         self.max_relative_error = 0.0
 
-    # ---- recorder protocol
-    def start(self, sim):
-        self.strips = sim.strips
+    # ---- recorder interface
+    def attach(self, sim):
+        """(Re)start the books at this step."""
+        self.trigger.attach(sim)
+        self.next_step = self.trigger.next_due(sim.step_count)
+        self.strips, self.planned_last = sim.strips, sim.n_steps
         self._base(sim)
+        self.last_step = sim.step_count
         remaining = max(1, sim.n_steps - sim.step_count)
-        self.stride = max(1, math.ceil(remaining / self.max_rows))
-        self.last_planned = sim.n_steps
+        self._schedule_rows(max(1, math.ceil(remaining / self.max_rows)))
         self._keep(sim)
 
-    def after_step(self, sim):
-        if self.last_step is None or sim.step_count != self.last_step + 1:
-            self._base(sim)  # it missed steps: the books start again here
-            return
+    def _schedule_rows(self, stride: int):
+        self.stride = stride
+        self.rows_trigger = Periodic(stride) | FromStep(self.planned_last)
+        self.next_row = self.rows_trigger.next_due(self.last_step)
+
+    def record(self, sim):
         fold(sim.energy_terms, self.run)
-        self.last_step = sim.step_count
-        if sim.step_count % self.stride == 0 or sim.step_count >= self.last_planned:
+        if sim.step_count >= self.next_row:
             self._read(sim)
             self._keep(sim)
+            self.next_row = self.rows_trigger.next_due(sim.step_count)
 
     def finish(self, sim):
         """Collective (every rank finishes at the same step): a last row, if the last step
@@ -104,7 +113,6 @@ class EnergyLedger:
         self.t0 = sim.t
         self.kinetic0, self.energy0 = now[EN_KINETIC], now[EN_KINETIC] + now[EN_SPRING]
         self.base_power = self._powers(now)
-        self.last_step = sim.step_count
         self.wall_work = self.wall_in = self.dashpot = self.friction = self.friction_gain = self.dropped = 0.0
         self.current = (now[EN_KINETIC], now[EN_SPRING])
 
@@ -149,26 +157,28 @@ class EnergyLedger:
         self.rows.append((sim.t, ke, spring, self.wall_work, self.dashpot, self.friction, self.friction_gain,
                           err, err / self.scale))
 
-    # ---- restart (io/checkpoint.py saves every recorder that has a checkpoint_name)
-    checkpoint_name = "energy"
+    # ---- restart
     _SCALARS = ("t0", "kinetic0", "energy0", "wall_work", "wall_in", "dashpot", "friction", "friction_gain",
-                "dropped", "last_step", "max_relative_error", "stride")
+                "dropped", "max_relative_error")
 
-    def checkpoint_state(self) -> dict:
+    def state_for_checkpoint(self) -> dict:
         """Collective: the books so far, with the running sums reduced over the ranks (the
         same on every rank)."""
         state = {k: getattr(self, k) for k in self._SCALARS}
-        state.update(base_power=np.array(self.base_power), kinetic=self.current[0], spring=self.current[1],
+        state.update(last_step=self.last_step, stride=self.stride, base_power=np.array(self.base_power),
+                     kinetic=self.current[0], spring=self.current[1],
                      run=normalise(self.strips.exact_sum(self.run)),
                      rows=np.array(self.rows, float).reshape(-1, len(COLUMNS)))
         return state
 
     def restore(self, state: dict):
-        """Continue the books of a checkpointed run: the restarted run's ledger is the one the
-        uninterrupted run would have kept (the running sums go to rank 0, integers: the
-        same totals however they are split)."""
+        """Continue the books of a checkpointed run (after attach, at the checkpoint's step):
+        the restarted run's ledger is the one the uninterrupted run would have kept (the
+        running sums go to rank 0, integers: the same totals however they are split)."""
         for k in self._SCALARS:
-            setattr(self, k, int(state[k]) if k in ("last_step", "stride") else float(state[k]))
+            setattr(self, k, float(state[k]))
+        self.last_step = int(state["last_step"])
+        self._schedule_rows(int(state["stride"]))
         self.base_power = tuple(float(x) for x in state["base_power"])
         self.current = (float(state["kinetic"]), float(state["spring"]))
         run = np.asarray(state["run"], np.int64)

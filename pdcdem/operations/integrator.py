@@ -1,0 +1,66 @@
+"""The integrators: one time step of the grains, calling the neighbour schedule and the
+force computation of the Simulation between the drift and the last kick.
+
+Velocity Verlet feeds the dashpots and springs a predicted v(t+dt), not the half-step
+velocity: it predicts with the old forces and corrects once the new ones are known. Without
+this the scheme is leapfrog (the same positions as semi-implicit Euler) and restitution is
+off by ~1% at 50 steps per collision. Semi-implicit Euler kicks with the forces of the
+current state (computed at the end of the last step), then drifts.
+"""
+from __future__ import annotations
+
+import time
+
+from ..physics.integrate import kick_correct, kick_drift, predict
+
+
+class Integrator:
+    """One step of `sim` (time.integrator): `kick` holds the kicks' h/m and h/J per grain,
+    set by the neighbour schedule at each build (the rows are fixed between builds)."""
+
+    def __init__(self, sim, kind: str):
+        self.sim = sim
+        self.kind = kind
+        self.verlet = kind == "velocity_verlet"
+        self.kick = None
+        self.step = self._verlet_step if self.verlet else self._euler_step
+
+    def _moved(self, sim):
+        """The drift is done: the step's time, the test fault, the neighbour schedule."""
+        sim.step_count += 1
+        sim.t = sim.step_count * sim.dt
+        if sim.fault is not None:
+            sim.fault.apply(sim)
+
+    def _verlet_step(self):
+        sim = self.sim
+        t0 = time.perf_counter()
+        dt = sim.dt
+        g = sim.grains
+        predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
+        self._moved(sim)
+        sim.timers["integrate"] += time.perf_counter() - t0
+        sim.neighbours.after_move()
+        g = sim.grains
+        # the old forces for the correction: the arrays themselves, the new ones go to
+        # last step's spare pair (cheaper than copying them)
+        f_old, t_old = g.force, g.torque
+        g.force, g.torque = sim._spare_forces(len(g))
+        sim.compute_forces(dt)
+        sim._forces_spare = (f_old, t_old)
+        t1 = time.perf_counter()
+        guard = sim.guard
+        sim._checked = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, *self.kick,
+                                    g.pos, g.pos_ref, dt, sim._stats_local, float(sim.stop_signal),
+                                    guard.overlap_limit, guard.warned_lost_centre, guard.buf)
+        sim.timers["integrate"] += time.perf_counter() - t1
+
+    def _euler_step(self):
+        sim = self.sim
+        t0 = time.perf_counter()
+        g = sim.grains
+        kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, sim.dt)
+        self._moved(sim)
+        sim.timers["integrate"] += time.perf_counter() - t0
+        sim.neighbours.after_move()
+        sim.compute_forces(sim.dt)

@@ -1,0 +1,142 @@
+"""The neighbour schedule: Verlet lists and halos (neighbours.skin), rebuilt only when a
+grain may have come within reach of one not in its list.
+
+Lists and halos are built with the reach widened by the skin and kept until a grain has
+moved half of it, a decision taken collectively, so every rank rebuilds at the same step.
+Only a build folds grains into the cell, migrates them and balances the strips; in between,
+the halo copies are refreshed in place every step. The schedule depends on the trajectory
+alone, and a checkpoint stores the positions of the last build, so a restarted run rebuilds
+(and folds) exactly where the uninterrupted one does.
+
+What the force computation reads is left on the Simulation: `asm` (owned and halo grains),
+`lists` (pair_lists), `plan` (the halo's refresh plan) and, with walls, `wall_near`.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..physics.integrate import kick_factors
+from ..physics.neighbours import entry_owners, max_displacement, neighbour_lists, spatial_order
+from ..state import Assembled
+
+# default Verlet skin, in units of the smallest radius: fewer rebuilds against longer lists
+SKIN_RADII = 0.3
+# steps between spatial sorts of the owned grains (at the next list build; LAMMPS's atom sort
+# default): grains mix slowly, and a sort gathers every field of every grain
+SORT_EVERY = 1000
+
+
+def pair_lists(lists):
+    """(start, index, owner, touching) from neighbour_lists' (start, index): the owner of
+    each entry and a buffer for the entries that may touch (the pair kernels read the
+    lists flat)."""
+    start, index = lists
+    return start, index, entry_owners(start), np.empty(len(index), np.int64)
+
+
+class NeighbourSchedule:
+    """Owns the Verlet schedule of a Simulation: `skin`, the step of the last build
+    (`build_step`, `t_build`), the number of builds (`rebuilds`, the same on every rank) and
+    the largest displacement since the build that the guard predicted for the next drift
+    (`predicted_move`, exact: the guard's pass uses the drift's own operations)."""
+
+    def __init__(self, sim, skin: float | None, min_radius: float):
+        self.sim = sim
+        self.skin = float(SKIN_RADII * min_radius if skin is None else skin)
+        self.balance_every = sim.scene["parallel.balance_every"]
+        self.rebuilds = 0
+        self.balanced_at = self.sorted_at = 0
+        self.predicted_move = None
+        self.build_step, self.t_build = 0, 0.0
+
+    def start(self, build_step: int = 0):
+        """Sort, build the halo and lists of the positions at `build_step` (pos_ref) and
+        refresh the halo: at the start, and at a restore with the checkpoint's last build."""
+        self.predicted_move = None
+        self.balanced_at = self.sim.step_count
+        self.sort()
+        self.build(build_step)
+        self.refresh()
+
+    def after_move(self):
+        """Rebuild the lists and the halo if a grain has moved too far (folding, migrating and
+        balancing then), else refresh the halo copies in place; surface points follow."""
+        sim = self.sim
+        t0 = time.perf_counter()
+        lists = sim.timers["neighbours"]
+        if self.rebuild_due():
+            self.rebuild()
+        self.refresh()
+        sim.timers["halo"] += time.perf_counter() - t0 - (sim.timers["neighbours"] - lists)
+
+    def rebuild_due(self) -> bool:
+        """Collective: some grain may have come within reach of one not in its list. A pair's
+        distance changes by at most the two grains' displacements since the build, plus, across
+        the Lees-Edwards seam, the growth of dX; the lists hold pairs up to one skin beyond reach.
+        The largest displacement is the one the last guard reduced (its pass predicted this
+        drift with the drift's own operations, so it is exact); after a restore it is reduced
+        here."""
+        sim = self.sim
+        if self.skin == 0.0 or sim.strips.edges_moved:
+            return True
+        moved, self.predicted_move = self.predicted_move, None
+        if moved is None:
+            g = sim.grains
+            moved = sim.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
+        seam = abs(sim.box.le_velocity) * (sim.t - self.t_build) if sim.strips.ring else 0.0
+        return 2.0 * moved + seam > self.skin
+
+    def rebuild(self):
+        sim = self.sim
+        g = sim.grains
+        sim.strips.apply_box(g, sim.t)
+        every = self.balance_every
+        if every and sim.step_count - self.balanced_at >= every:  # at the same builds on every rank
+            self.balanced_at = sim.step_count
+            sim.strips.balance(g.pos[:, 1], 1.0 + sim.contact_points)
+        sim.grains = sim.strips.migrate(g)
+        if sim.step_count - self.sorted_at >= SORT_EVERY:
+            self.sort()
+        sim.grains.pos_ref[:] = sim.grains.pos
+        self.build(sim.step_count)
+
+    def sort(self):
+        """Put the owned grains in spatial order (rows of cells one reach high), so that
+        neighbours sit close in memory: the kernels' reads of a neighbour then mostly hit the
+        cache. Forces are summed in global-id order, so the order of the rows changes no result."""
+        sim = self.sim
+        g = sim.grains
+        self.sorted_at = sim.step_count
+        if len(g) > 1:
+            sim.grains = g.take(spatial_order(g.pos, sim.reach + self.skin))
+
+    def build(self, step: int):
+        """Halo and neighbour lists for the positions at the build of `step` (pos_ref), into
+        new assembled arrays; a restore calls it with the checkpoint's last build."""
+        sim = self.sim
+        g = sim.grains
+        self.build_step, self.t_build = step, step * sim.dt
+        sim.plan, halo, halo_ref = sim.strips.build_halo(g, self.t_build)
+        t0 = time.perf_counter()
+        # the rows are fixed until the next build: the kicks' h/m and h/J per grain now
+        integrator = sim.integrator
+        integrator.kick = kick_factors(0.5 * sim.dt if integrator.verlet else sim.dt, g.mass, g.inertia)
+        sim.asm = Assembled.around(g, halo)
+        if len(sim.walls):  # the owned grains the wall kernels loop over
+            from ..physics.walls import wall_candidates
+            sim.wall_near = wall_candidates(g.pos_ref, g.radius, sim.walls, self.skin)
+        sim.lists = None
+        if len(g):
+            ref = np.concatenate([g.pos_ref, halo_ref])
+            sim.lists = pair_lists(neighbour_lists(ref, sim.asm.radius, sim.asm.gid, len(g), len(sim.asm),
+                                                   sim.margin + self.skin, sim.reach + self.skin))
+        self.rebuilds += 1
+        sim.timers["neighbours"] += time.perf_counter() - t0
+
+    def refresh(self):
+        """Halo copies from their owners' current state (the force kernels then place the rigid
+        surface points of the grains they need from position and angle)."""
+        sim = self.sim
+        sim.strips.refresh_halo(sim.plan, sim.asm, sim.t)
