@@ -243,8 +243,7 @@ class Simulation:
     def step(self):
         """Collective: one time step (integrator, neighbour schedule, forces, guard), then the
         recorders whose trigger names this step."""
-        self.integrator.step()
-        t0 = time.perf_counter()
+        t0 = self.integrator.step()
         self.guard.check()  # on the final state of the step (after the VV correction)
         self.timers["guard"] += time.perf_counter() - t0
         step = self.step_count

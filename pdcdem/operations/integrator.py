@@ -16,7 +16,8 @@ from ..physics.integrate import kick_correct, kick_drift, predict
 
 class Integrator:
     """One step of `sim` (time.integrator): `kick` holds the kicks' h/m and h/J per grain,
-    set by the neighbour schedule at each build (the rows are fixed between builds)."""
+    set by the neighbour schedule at each build (the rows are fixed between builds).
+    step() returns the perf_counter time it ended (the guard's timer starts there)."""
 
     def __init__(self, sim, kind: str):
         self.sim = sim
@@ -25,20 +26,16 @@ class Integrator:
         self.kick = None
         self.step = self._verlet_step if self.verlet else self._euler_step
 
-    def _moved(self, sim):
-        """The drift is done: the step's time, the test fault, the neighbour schedule."""
-        sim.step_count += 1
-        sim.t = sim.step_count * sim.dt
-        if sim.fault is not None:
-            sim.fault.apply(sim)
-
     def _verlet_step(self):
         sim = self.sim
         t0 = time.perf_counter()
         dt = sim.dt
         g = sim.grains
         predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
-        self._moved(sim)
+        sim.step_count += 1
+        sim.t = sim.step_count * dt
+        if sim.fault is not None:
+            sim.fault.apply(sim)
         sim.timers["integrate"] += time.perf_counter() - t0
         sim.neighbours.after_move()
         g = sim.grains
@@ -53,14 +50,21 @@ class Integrator:
         sim._checked = kick_correct(len(g), g.vel, g.spin, g.force, g.torque, f_old, t_old, *self.kick,
                                     g.pos, g.pos_ref, dt, sim._stats_local, float(sim.stop_signal),
                                     guard.overlap_limit, guard.warned_lost_centre, guard.buf)
-        sim.timers["integrate"] += time.perf_counter() - t1
+        t2 = time.perf_counter()
+        sim.timers["integrate"] += t2 - t1
+        return t2
 
     def _euler_step(self):
         sim = self.sim
         t0 = time.perf_counter()
         g = sim.grains
-        kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, sim.dt)
-        self._moved(sim)
+        dt = sim.dt
+        kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
+        sim.step_count += 1
+        sim.t = sim.step_count * dt
+        if sim.fault is not None:
+            sim.fault.apply(sim)
         sim.timers["integrate"] += time.perf_counter() - t0
         sim.neighbours.after_move()
-        sim.compute_forces(sim.dt)
+        sim.compute_forces(dt)
+        return time.perf_counter()

@@ -129,13 +129,20 @@ class Any(Trigger):
         self.triggers = tuple(t for tr in triggers for t in (tr.triggers if isinstance(tr, Any) else (tr,)))
         self.at_start = any(t.at_start for t in self.triggers)
         self.at_end = any(t.at_end for t in self.triggers)
+        # the triggers that name steps (events name none); with one, its own next_due is
+        # this one's: a recorder due every step then pays one call per step, not a min()
+        self.stepping = [t for t in self.triggers if type(t).next_due is not Trigger.next_due]
+        if len(self.stepping) == 1:
+            self.next_due = self.stepping[0].next_due
+        elif not self.stepping:
+            self.next_due = Trigger().next_due
 
     def attach(self, sim):
         for t in self.triggers:
             t.attach(sim)
 
     def next_due(self, step: int) -> int:
-        return min(t.next_due(step) for t in self.triggers)
+        return min([t.next_due(step) for t in self.stepping])
 
     def due(self, step: int) -> bool:
         return any(t.due(step) for t in self.triggers)
