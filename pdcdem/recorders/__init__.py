@@ -10,11 +10,22 @@ Triggers: Periodic (every N steps), EveryTime (every t seconds of simulated time
 FromStep, AtStart, AtEnd, combined with |.
 """
 from .base import NEVER, AtEnd, AtStart, EveryTime, FromStep, Periodic, Recorder, Trigger
-from .checkpoints import Checkpoints
-from .energy import EnergyLedger
-from .impact import ImpactRecorder
-from .profiles import Profiles
-from .snapshots import Snapshots
 
-__all__ = ["NEVER", "AtEnd", "AtStart", "EveryTime", "FromStep", "Periodic", "Recorder", "Trigger", "Checkpoints",
-           "EnergyLedger", "ImpactRecorder", "Profiles", "Snapshots"]
+# imported on first use: a run imports only the recorders its scene asks for (and h5py only
+# with a file to write)
+_RECORDERS = {"Checkpoints": "checkpoints", "EnergyLedger": "energy", "ImpactRecorder": "impact",
+              "Profiles": "profiles", "Snapshots": "snapshots"}
+__all__ = ["NEVER", "AtEnd", "AtStart", "EveryTime", "FromStep", "Periodic", "Recorder", "Trigger", *_RECORDERS]
+
+
+def __getattr__(name):
+    if name in _RECORDERS:
+        import importlib
+        value = getattr(importlib.import_module(f".{_RECORDERS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'pdcdem.recorders' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
