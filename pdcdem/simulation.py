@@ -357,6 +357,8 @@ class Simulation:
         self.wall_force[:] = 0.0
         self.contact_points = np.zeros(len(self.grains), np.int64)
         self.neighbours.start(checkpoint.build_step)
+        for r in self.recorders:  # attached before (the ledger): due from the restored step on
+            r.next_step = r.trigger.next_due(self.step_count)
 
     # ---- running
     def log(self, text):

@@ -25,4 +25,3 @@ class Checkpoints(Recorder):
         write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name)
         self.seconds += time.perf_counter() - t0
 
-    write = record
