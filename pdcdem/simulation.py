@@ -227,6 +227,13 @@ class Simulation:
         """Neighbour-list builds so far on this rank (the same count on every rank)."""
         return self.neighbours.rebuilds
 
+    @property
+    def operations(self) -> tuple:
+        """The step's operations in the order a step runs them: the integrator (which calls
+        the neighbour schedule and compute_forces between its kicks), the guard, then the
+        recorders."""
+        return (self.integrator, self.neighbours, self.guard, *self.recorders)
+
     # ---- recorders
     def add_recorder(self, recorder):
         """Attach a recorder (pdcdem.recorders.Recorder): it records after each step its
@@ -461,8 +468,9 @@ class _Progress:
         sim = self.sim
         rate = done / (now - self.t0)
         eta = (self.n - done) / rate if rate > 0 else math.inf
-        sim.log(f"{sim.scene['scene.name']}: step {sim.step_count} ({100 * done / self.n:.0f}% of "
-                f"{self.n} from step {self.first}), {rate:.3g} steps/s, ETA {_duration(eta)}, {self._status()}")
+        sim.log(f"{sim.scene['scene.name']}: step {sim.step_count}/{self.first + self.n} ({100 * done / self.n:.0f}%), "
+                f"t = {sim.t:.4g} s, {rate:.0f} steps/s, ETA {_duration(eta)}, {int(sim.stats[ST_CONTACTS])} contacts, "
+                f"energy balance {sim.ledger.rows[-1][-1]:+.1e}")
 
     def close(self):
         if self.bar is not None:
