@@ -7,7 +7,7 @@ point-pair force F^ij. The point force F_A^i is the alpha-weighted mean over j, 
 pair force on A is the alpha-weighted mean of the point forces over i (paper eq. 5).
 A computes its force from its own points only, so F_AB and F_BA need not be opposite.
 
-Energy ledger (stats slots, analysis/energy.py): the pair force is not the gradient of any
+Energy ledger (recorders/energy.py): the pair force is not the gradient of any
 energy in general, so its "spring energy" and "dissipation" are definitions. They are DEM's
 terms for each point pair (1/2 k_n dx^2 and the normal dashpot power), and for each point
 spring (1/2 k_t xi^2; the energy its point-pair tangential forces took from the relative
