@@ -13,11 +13,14 @@ import math
 import numpy as np
 
 from .contact import law_from_scene
+from .contact.law import law_array
 from .physics import history
 from .physics.bundles import STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
 from .physics.ledger import accumulator
 from .state import resized
 
+assert Sums._fields == ("force", "torque", "contact_points", "point_force", "point_alpha", "wall_force", "stats",
+                       "energy") and History._fields == ("count", "partner", "point", "xi", "weight")
 MEASURES = ("paper", "partner", "symmetric")
 CANDIDATES = ("ds", "ds_plus_overlap")
 _NO_POINTS = (np.zeros((0, 1, 2)), np.zeros((0, 1)))
@@ -32,7 +35,7 @@ class ContactForces:
         self.law = law_from_scene(scene.contact)
         self.dcdem = scene.is_dcdem
         self.n_points, self.slots = n_points, slots
-        self._law_t = tuple(self.law)
+        self._law_t = law_array(self.law)
         self.walls = scene["domain.y_boundary"] == "walls"
         if self.dcdem:
             from .physics import dcdem
@@ -50,6 +53,7 @@ class ContactForces:
             self.kernel = dem_forces
         self._packed_for = (None, None, None)  # (asm, lists, wall_near) the packs below are of
         self._spare_history = None
+        self._stats, self._energy = np.zeros(STATS_SIZE), accumulator()
 
     def margin(self, r_max: float) -> float:
         """How far beyond contact (R_A + R_B) two grains interact: DCDEM's candidate search
@@ -78,23 +82,21 @@ class ContactForces:
     def compute(self, sim, dt_hist: float):
         g, asm = sim.grains, sim.asm
         n_own = len(g)
-        if self.dcdem:  # the DEM pair kernel writes every owned grain's force and torque
-            g.force[:] = 0.0
-            g.torque[:] = 0.0
-        sim.wall_force[:] = 0.0
-        stats = np.zeros(STATS_SIZE)
-        energy = accumulator()
-        if sim.strips.ring:  # grains folded through the Lees-Edwards seam at this step's build
-            sim.strips.take_seam_energy(energy)
+        # the step's outputs, reused: the entry kernels empty them first (bundles.begin_step);
+        # sim.energy_terms and the guard's statistics are read within the step
+        stats, energy = self._stats, self._energy
         new = self._fresh_history(n_own)
-        if self.dcdem or len(sim.contact_points) != n_own:  # DEM leaves it zero
+        if len(sim.contact_points) != n_own:
             sim.contact_points = np.zeros(n_own, np.int64)
-        if n_own:
+        if not n_own:
+            stats[:] = 0.0
+            energy[:] = 0
+            sim.wall_force[:] = 0.0
+        else:
             self._pack(sim)
             point_force, point_alpha = self._point_buffers(sim, n_own) if self.dcdem else _NO_POINTS
-            sums = tuple(Sums(force=g.force, torque=g.torque, contact_points=sim.contact_points,
-                              point_force=point_force, point_alpha=point_alpha, wall_force=sim.wall_force,
-                              stats=stats, energy=energy))
+            # in Sums' order (checked below; built positionally: the keyword form costs ~1 us a step)
+            sums = (g.force, g.torque, sim.contact_points, point_force, point_alpha, sim.wall_force, stats, energy)
             old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)  # History's order
             if self.dcdem:
                 sim.point_force, sim.point_alpha = point_force, point_alpha
@@ -107,6 +109,8 @@ class ContactForces:
                 # the energy of the springs of contacts that ended this step goes to the ledger in
                 # both the pair and the wall kernel (history.note_dropped)
                 self.kernel(self._rows, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
+        if sim.strips.ring:  # grains folded through the Lees-Edwards seam at this step's build
+            sim.strips.take_seam_energy(energy)
         old = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists
@@ -122,8 +126,7 @@ class ContactForces:
         # where it holds them, new rows empty (history.empty's values)
         if len(spare[0]) != n_own:
             spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, history.EMPTY_FILL))
-        history.clear(spare[0])
-        return spare
+        return spare  # its counts are cleared by the kernel (bundles.begin_step)
 
     @staticmethod
     def _point_buffers(sim, n_own):

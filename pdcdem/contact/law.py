@@ -18,6 +18,21 @@ Law = namedtuple("Law", [p for m in SUBMODELS.values() for p in m.PARAMS])
 HISTORY_SIZE = sum(m.HISTORY for m in SUBMODELS.values())
 assert HISTORY_SIZE == 1, "physics/history.py stores one float (xi) per contact slot"
 damping_beta = damping.beta
+# The kernels are handed the law as one float64 array (law_array; a tuple of floats costs the
+# dispatcher a lookup per field) and rebuild the bundle with law_of; both read this order.
+assert Law._fields == ("k_n", "beta_n", "ct_ratio", "clip_tensile", "k_t", "mu"), \
+    "a sub-model's new parameter must be added to law_of below"
+
+
+def law_array(law: Law):
+    import numpy as np
+    return np.array(law, np.float64)
+
+
+@njit(inline="always")
+def law_of(a):
+    """The Law bundle from law_array's array (in compiled code: free)."""
+    return Law(a[0], a[1], a[2], a[3], a[4], a[5])
 
 
 def make_law(k_n, e_n, mu, k_t, ct_ratio, clip_tensile) -> Law:

@@ -1,10 +1,12 @@
 """The named bundles of arrays the force kernels read and write.
 
-Python builds each bundle by keyword (a field is named where it is filled, so two
-same-typed arrays cannot be swapped silently) and passes it to the kernel entry points as a
-plain tuple (numba's dispatcher types a plain tuple in C, a namedtuple in Python: ~2x the call
-cost); the entry points give the fields their names again with `Bundle(*t)`, which costs
-nothing in compiled code. A new field is added here and where the bundle is built.
+Python builds the bundles that live for a list build by keyword (a field is named where it is
+filled, so two same-typed arrays cannot be swapped silently), the per-step ones (History,
+Sums) in field order, which pdcdem/forces.py asserts; it passes them to the kernel entry
+points as plain tuples (numba's dispatcher types a plain tuple in C, a namedtuple in Python:
+~2x the call cost), and the entry points give the fields their names again with
+`Bundle(*t)`, which costs nothing in compiled code. The contact law goes as one float array
+(contact/law.py law_array, law_of). A new field is added here and where forces.py packs it.
 """
 from collections import namedtuple
 
@@ -38,6 +40,21 @@ STATS_SIZE = 7
 # ledger's terms go to their own exact accumulator (ledger.py)
 ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_CONTACTS, ST_POINTS, ST_LOST_CENTRE, ST_OVERFLOW, \
     ST_MAX_POINTS = range(STATS_SIZE)
+
+
+@njit(inline="always")
+def begin_step(new, sums):
+    """Empty the step's outputs in place (the entry kernels start with it, instead of a numpy
+    call or an allocation each from Python): the new spring lists' counts (the slots beyond a
+    count are never read), the forces, torques, contact counts, wall reactions, statistics and
+    energy terms."""
+    new.count[:] = 0
+    sums.force[:] = 0.0
+    sums.torque[:] = 0.0
+    sums.contact_points[:] = 0
+    sums.wall_force[:] = 0.0
+    sums.stats[:] = 0.0
+    sums.energy[:] = 0
 
 
 @njit(inline="always")

@@ -20,10 +20,10 @@ import math
 import numpy as np
 from numba import njit
 
-from ..contact.law import (Law, damping_n, dashpot_power, normal_energy, normal_force, reduced_mass, sliding,
+from ..contact.law import (damping_n, dashpot_power, law_of, normal_energy, normal_force, reduced_mass, sliding,
                            tangential_energy, tangential_energy_change, tangential_force)
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
-                      Sums, Surface, Walls, note_overlap, note_seam_work, point_velocity)
+                      Sums, Surface, Walls, begin_step, note_overlap, note_seam_work, point_velocity)
 from .history import note_dropped, recall, share_out, store
 from .ledger import note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
@@ -111,8 +111,9 @@ def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out):
 @njit(cache=True)
 def dcdem_forces(rows, surface, lists, law, old, new, dt, sums):
     """The DCDEM step's forces, every bundle as a plain tuple (bundles.py)."""
-    rows, surface, lists, law = Rows(*rows), Surface(*surface), Lists(*lists), Law(*law)
+    rows, surface, lists, law = Rows(*rows), Surface(*surface), Lists(*lists), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
+    begin_step(new, sums)
     dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums)
 
 
@@ -121,8 +122,9 @@ def dcdem_forces_walls(rows, surface, lists, walls, law, old, new, dt, sums):
     """dcdem_forces, then the wall forces of the grains near a wall (walls.py). In this
     module, not walls.py, so that a walled DEM scene does not import the DCDEM kernels (a
     DCDEM impact imports walls.py but never compiles its kernels)."""
-    rows, surface, lists, walls, law = Rows(*rows), Surface(*surface), Lists(*lists), Walls(*walls), Law(*law)
+    rows, surface, lists, walls, law = Rows(*rows), Surface(*surface), Lists(*lists), Walls(*walls), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
+    begin_step(new, sums)
     dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums)
     dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums)
 

@@ -9,10 +9,10 @@ import math
 
 from numba import njit
 
-from ..contact.law import Law, contact, damping_n, reduced_mass
+from ..contact.law import contact, damping_n, law_of, reduced_mass
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID,  # noqa: F401 (re-exported)
                       ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, STATS_SIZE, History, Lists, Rows, Sums,
-                      note_overlap, note_seam_work)
+                      begin_step, note_overlap, note_seam_work)
 from .history import note_dropped, recall, store
 from .ledger import note_energy
 
@@ -21,8 +21,9 @@ from .ledger import note_energy
 def dem_forces(rows, lists, law, old, new, dt, sums):
     """The DEM step's forces, every bundle as a plain tuple (bundles.py); with walls,
     walls.dem_forces_walls."""
-    rows, lists, law = Rows(*rows), Lists(*lists), Law(*law)
+    rows, lists, law = Rows(*rows), Lists(*lists), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
+    begin_step(new, sums)
     dem_pair_forces(rows, lists, law, old, new, dt, sums)
 
 

@@ -25,14 +25,6 @@ def empty(n, slots):
 EMPTY_FILL = (0, -9, 0, 0.0, 0.0)  # empty()'s values, field by field
 
 
-def clear(n_n):
-    """Empty the lists written by `store`: every count to zero. The slots beyond a grain's
-    count are never read (recall, store, the checkpoint and the ledger stop at the count), so
-    the values an older step left there are not state; clearing them too cost ~5% of a DEM
-    step at 57k grains (a cache miss per slot in use)."""
-    n_n[:] = 0
-
-
 @njit(inline="always")
 def recall(old, a, partner, point):
     """The stretch xi of grain a's spring with (partner, point) last step, 0 if none."""

@@ -30,7 +30,8 @@ EN_SPRING, EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, 
 ENERGY_TERMS = 13
 # the rows the books sum (energies) or integrate (powers) over steps (recorders/energy.py)
 SUMMED = (EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, EN_WALL_POWER,
-          EN_WALL_POWER_TOP, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP)
+          EN_WALL_POWER_TOP)
+SEAM = (EN_SEAM_FOLD, EN_SEAM_FOLD_TOP)  # summed too, in Lees-Edwards cells only
 
 E_LOW = -1152            # weight of bin 0: below the smallest subnormal, 2^-1074 = 2^(-1127 + 53)
 BINS = 70                # up to 2^(32 * 70 - 1152) = 2^1088, above the largest double
@@ -96,11 +97,12 @@ def read_back(acc, out):
 
 
 @njit(cache=True)
-def fold(step, run):
-    """run += step for the SUMMED rows, and run[EN_WALL_IN] += |wall power| of each wall this
-    step (exact: a wall's contacts are all on one rank, the strip at that wall, so its power
-    read back here has the same bits on any number of ranks). The run's rows are normalised
-    after each add, so they hold any number of steps."""
+def fold(step, run, seam):
+    """run += step for the SUMMED rows (and the SEAM rows if `seam`), and run[EN_WALL_IN] +=
+    |wall power| of each wall this step (exact: a wall's contacts are all on one rank, the
+    strip at that wall, so its power read back here has the same bits on any number of ranks;
+    likewise each side of a Lees-Edwards seam). The run's rows are normalised after each add,
+    so they hold any number of steps."""
     for row in SUMMED:
         for b in range(step.shape[1]):
             run[row, b] += step[row, b]
@@ -110,7 +112,12 @@ def fold(step, run):
         if power != 0.0:
             exact_add(run, EN_WALL_IN, abs(power))
     _normalise(run, EN_WALL_IN)
-    for row in (EN_SEAM_FOLD, EN_SEAM_FOLD_TOP):  # each side's folds are on the one strip there
+    if not seam:
+        return
+    for row in SEAM:  # each side's folds are on the one strip there
+        for b in range(step.shape[1]):
+            run[row, b] += step[row, b]
+        _normalise(run, row)
         energy = _value(step, row)
         if energy != 0.0:
             exact_add(run, EN_SEAM_IN, abs(energy))

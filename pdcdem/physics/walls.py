@@ -10,8 +10,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ..contact.law import Law, contact, damping_n
-from .bundles import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, note_overlap, point_velocity
+from ..contact.law import contact, damping_n, law_of
+from .bundles import (ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, begin_step, note_overlap,
+                      point_velocity)
 from .dem import dem_pair_forces
 from .history import note_dropped, recall, share_out, store
 from .ledger import EN_WALL_POWER, exact_add, note_energy
@@ -37,8 +38,9 @@ def wall_candidates(pos_ref, radius, walls, skin):
 @njit(cache=True)
 def dem_forces_walls(rows, lists, walls, law, old, new, dt, sums):
     """dem.dem_forces, then the wall forces of the grains near a wall."""
-    rows, lists, walls, law = Rows(*rows), Lists(*lists), Walls(*walls), Law(*law)
+    rows, lists, walls, law = Rows(*rows), Lists(*lists), Walls(*walls), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
+    begin_step(new, sums)
     dem_pair_forces(rows, lists, law, old, new, dt, sums)
     dem_wall_forces(rows, walls, law, old, new, dt, sums)
 

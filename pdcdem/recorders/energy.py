@@ -73,6 +73,7 @@ class EnergyLedger(Recorder):
         self.trigger.attach(sim)
         self.next_step = self.trigger.next_due(sim.step_count)
         self.strips, self.planned_last = sim.strips, sim.n_steps
+        self.seam = bool(sim.strips.ring)  # the Lees-Edwards rows of the books
         self._base(sim)
         self.last_step = sim.step_count
         remaining = max(1, sim.n_steps - sim.step_count)
@@ -85,7 +86,7 @@ class EnergyLedger(Recorder):
         self.next_row = self.rows_trigger.next_due(self.last_step)
 
     def record(self, sim):
-        fold(sim.energy_terms, self.run)
+        fold(sim.energy_terms, self.run, self.seam)
         if sim.step_count >= self.next_row:
             self._read(sim)
             self._keep(sim)
