@@ -1,7 +1,7 @@
 """pdcdem command line.
 
     python -m pdcdem                          run the default scene (short shear cell)
-    python -m pdcdem run SCENE [--set k=v]... [-o OUT] [--restart OUT/SCENE.checkpoint.h5]
+    python -m pdcdem run SCENE [--set k=v]... [-o OUT] [--overwrite] [--restart OUT/SCENE.checkpoint.h5]
     python -m pdcdem plot OUT/SCENE.h5 [--movie]
     python -m pdcdem scenes [--keys [--markdown]]
     python -m pdcdem info
@@ -33,8 +33,12 @@ def _parser(studies: bool = False) -> argparse.ArgumentParser:
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scene key, e.g. --set contact.k_n=1e6 (repeatable)")
     run.add_argument("-o", "--out", type=Path, default=None, help="output folder (default out/SCENE)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the results of an earlier run in the output folder (else refused)")
     run.add_argument("--restart", type=Path, default=None, metavar="FILE",
                      help="continue from a checkpoint (OUT/SCENE.checkpoint.h5), appending to its snapshot file")
+    run.add_argument("--new-snapshots", action="store_true",
+                     help="with --restart: start a new snapshot file if the checkpoint's is missing (else refused)")
     plot = sub.add_parser("plot", help="PNG figures (snapshot, profiles, impact forces) of an output file")
     plot.add_argument("file", type=Path, help="an output file, e.g. out/shear_cell/shear_cell.h5")
     plot.add_argument("-o", "--out", type=Path, default=None, help="folder for the figures (default: the file's)")
@@ -53,26 +57,64 @@ def _parser(studies: bool = False) -> argparse.ArgumentParser:
 
 def prepare_run(args, comm) -> SimpleNamespace:
     """The simulation and its recorders, as the scene declares them; with --restart, the
-    state, the recorders and the output file continue from the checkpoint."""
+    state, the recorders and the output file continue from the checkpoint. The output is
+    locked (io/lock.py) before anything is written; `release_run` unlocks it."""
     from . import scene as scn
-    from .io.checkpoint import Checkpoints, read_checkpoint
-    from .io.h5md import Output, Snapshots
+    from .io.checkpoint import CheckpointError, check_state, read_checkpoint
+    from .io.collective import free_bytes
+    from .io.lock import claim_output
+    from .parallel.consensus import on_root
     from .simulation import Simulation
 
     s = scn.load(args.scene, args.overrides)
+    scn.check_memory(s, comm.Get_size())  # before the arrays are made
     sim = Simulation(s, comm)
+    for note in s.notes:
+        sim.log(f"warning: {note}")
     ckpt = None
-    if getattr(args, "restart", None):
+    restart = getattr(args, "restart", None)
+    if args.out is not None and args.out.exists() and not args.out.is_dir():
+        raise scn.SceneError(f"-o {args.out} is a file: give -o a folder (new or existing)")
+    if restart:
         if args.out is not None:
             raise scn.SceneError("--restart continues the output next to the checkpoint: leave out -o")
-        ckpt = read_checkpoint(args.restart, s, sim.dt)
-        sim.restore(ckpt)
-        if "energy" in ckpt.recorders:  # the energy ledger's books continue (else they restart here)
-            sim.ledger.restore(ckpt.recorders["energy"])
+        ckpt = read_checkpoint(restart, s, sim.dt)
+        if Path(ckpt.snapshot_file).name != ckpt.snapshot_file:
+            raise CheckpointError(f"{ckpt.path}: its snapshot file name {ckpt.snapshot_file!r} is not a file name "
+                                  "in its folder; the checkpoint is corrupt")
+        check_state(ckpt, sim)
         path = ckpt.path.parent / ckpt.snapshot_file
     else:
         path = (args.out or Path("out") / s["scene.name"]) / f"{s['scene.name']}.h5"
-    output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step)
+    held = []
+
+    def claim():
+        held.append(claim_output(path, fresh=ckpt is None, overwrite=getattr(args, "overwrite", False),
+                                 new_snapshots=getattr(args, "new_snapshots", False)))
+        return held[-1].note
+
+    note = on_root(comm, claim)  # every rank gets rank 0's verdict (and raises its error)
+    lock = held[0] if held else None
+    try:
+        if note:
+            sim.log(note)
+        return _assemble(sim, s, ckpt, path, lock, getattr(args, "space", None) or free_bytes)
+    except BaseException:
+        if lock is not None:
+            lock.release()
+        raise
+
+
+def _assemble(sim, s, ckpt, path, lock, space) -> SimpleNamespace:
+    """prepare_run's recorders, once the output is claimed. space: folder -> free bytes
+    (io/collective.py; a test's may overstate it)."""
+    from .io.checkpoint import Checkpoints
+    from .io.h5md import Output, Snapshots
+    if ckpt is not None:
+        sim.restore(ckpt)
+        if "energy" in ckpt.recorders:  # the energy ledger's books continue (else they restart here)
+            sim.ledger.restore(ckpt.recorders["energy"])
+    output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step, space=space)
     snapshots = Snapshots(output, s["output.snapshot_every"])
     sim.add_recorder(snapshots)
     impact = None
@@ -89,7 +131,13 @@ def prepare_run(args, comm) -> SimpleNamespace:
     checkpoints = Checkpoints(output, snapshots)  # last: it saves the other recorders' state
     sim.add_recorder(checkpoints)
     return SimpleNamespace(sim=sim, output=output, impact=impact, checkpoints=checkpoints, restart=ckpt,
-                           snapshots=snapshots)
+                           snapshots=snapshots, lock=lock)
+
+
+def release_run(run):
+    """Drop the output's lock (rank 0; the end of a run, however it ends)."""
+    if getattr(run, "lock", None) is not None:
+        run.lock.release()
 
 
 def write_energy(run):
@@ -110,19 +158,26 @@ def finish_run(run):
         for k, v in (summary or {}).items():
             run.sim.log(f"  {k:28s} {v:.6g}")
     write_energy(run)
+    release_run(run)
     led = run.sim.ledger
     run.sim.log(f"  energy balance error {led.relative_error:+.2e} of E0 + wall work in (largest "
                 f"{led.max_relative_error:.2e}); /observables/energy")
 
 
-# SIGTERM (a scheduler's time limit): every rank stops after the same step, writes a final
-# snapshot and checkpoint, and exits 0. Caught from the start of `main`, before MPI and the
-# run are set up: a SIGTERM that comes while the run is being built stops it after one step.
-_TERM = SimpleNamespace(seen=False, sim=None, previous=None)
+# SIGTERM (a scheduler's time limit) and SIGINT (Ctrl-C): every rank stops after the same
+# step, writes a final snapshot and checkpoint, and exits 0. Caught from the start of `main`,
+# before MPI and the run are set up: a signal that comes while the run is being built stops it
+# after one step. A second SIGINT ends the run at once (KeyboardInterrupt; under MPI every rank
+# is ended with it, none left waiting), keeping the last checkpoint.
+_TERM = SimpleNamespace(seen=None, sim=None, previous={})
 
 
-def _on_term(*_):
-    _TERM.seen = True
+def _on_signal(signum, frame):
+    import signal
+    name = signal.Signals(signum).name
+    if signum == signal.SIGINT and _TERM.seen is not None:
+        raise KeyboardInterrupt
+    _TERM.seen = _TERM.seen or name
     if _TERM.sim is not None:
         _TERM.sim.request_stop()
 
@@ -131,15 +186,27 @@ def _catch_term(on: bool):
     import signal
     import threading
     if threading.current_thread() is threading.main_thread():  # (signal.signal's rule)
-        if on:
-            _TERM.previous = signal.signal(signal.SIGTERM, _on_term)
-        elif _TERM.previous is not None:
-            signal.signal(signal.SIGTERM, _TERM.previous)
-    _TERM.seen, _TERM.sim = False, None
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            if on:
+                _TERM.previous[sig] = signal.signal(sig, _on_signal)
+            elif _TERM.previous.get(sig) is not None:
+                signal.signal(sig, _TERM.previous.pop(sig))
+    _TERM.seen, _TERM.sim = None, None
+
+
+def _continue_command(args, checkpoint) -> str:
+    """The command that continues this run: the same scene and --set overrides, from `checkpoint`."""
+    import shlex
+    words = ["python", "-m", "pdcdem", "run", str(args.scene)]
+    for item in args.overrides:
+        words += ["--set", item]
+    return shlex.join(words + ["--restart", str(checkpoint)])
 
 
 def cmd_run(args, comm) -> int:
+    from .io.collective import NoSpace
     from .simulation import SimulationError
+    run = None
     try:
         run = prepare_run(args, comm)
         sim, s = run.sim, run.sim.scene
@@ -161,17 +228,26 @@ def cmd_run(args, comm) -> int:
             raise
         wall = time.perf_counter() - t0
         finish_run(run)
+    except NoSpace as e:  # refused on every rank before writing: say how to continue
+        ck = run.checkpoints if run is not None else None
+        if ck is not None and ck.last_step is not None:
+            e.args = (f"{e}; the last checkpoint (step {ck.last_step}) is intact: free some space, then continue "
+                      f"with: {_continue_command(args, ck.path)}",)
+        raise
     finally:
+        signal_seen = _TERM.seen
         _catch_term(False)
+        if run is not None:
+            release_run(run)
     n_grains = int(sim.strips.sum([len(sim.grains)])[0])
     steps = sim.step_count - first
     sim.log(f"done: {steps} steps in {wall:.2f} s ({n_grains * steps / max(wall, 1e-9):.3g} grain-steps/s; "
             f"snapshots {run.output.seconds:.2f} s, checkpoints {run.checkpoints.seconds:.2f} s); "
             f"output {run.output.path}")
     if sim.stop_requested:
-        sim.log(f"stopped on request (SIGTERM) at step {sim.step_count} (t = {sim.t:.6g} s): final snapshot "
-                f"and checkpoint written; continue with: python -m pdcdem run {args.scene} "
-                f"--restart {run.checkpoints.path}")
+        why = signal_seen or "a signal to another rank"
+        sim.log(f"stopped on request ({why}) at step {sim.step_count} (t = {sim.t:.6g} s): final "
+                f"snapshot and checkpoint written; continue with: {_continue_command(args, run.checkpoints.path)}")
     return 0
 
 
@@ -238,7 +314,9 @@ def main(argv=None) -> int:
     _catch_term(True)
     from mpi4py import MPI
     from .io.checkpoint import CheckpointError
+    from .io.collective import NoSpace, WriteFailed
     from .io.h5md import OutputError
+    from .io.lock import LockError
     from .parallel.strips import DecompositionError
     from .scene import SceneError
     from .simulation import SimulationError
@@ -247,23 +325,45 @@ def main(argv=None) -> int:
     prefix = f"pdcdem (rank {comm.Get_rank()}/{comm.Get_size()})" if comm.Get_size() > 1 else "pdcdem"
     try:
         return cmd_run(args, comm)
-    except (SceneError, DecompositionError, CheckpointError, OutputError) as e:
-        # every rank reads the same scene (and checkpoint), so every rank refuses it the same way: no hang
+    except (SceneError, DecompositionError, CheckpointError, OutputError, LockError, NoSpace) as e:
+        # every rank reads the same scene (and checkpoint), and takes rank 0's verdict on the
+        # output folder and its free space, so every rank refuses the same way: no hang
         print(f"{prefix}: error: {e}", file=sys.stderr, flush=True)
         return 2
     except SimulationError as e:  # raised on all ranks together by the collective guard
         print(f"{prefix}: stopped: {e}", file=sys.stderr, flush=True)
         return 3
+    except WriteFailed as e:
+        # a write failed on this rank: the others may wait in a collective HDF5 call for ever,
+        # and HDF5's state is undefined after a failed flush (its exit handlers would write
+        # again and crash), so end every rank now; the checkpoint before this one is intact
+        print(f"{prefix}: error: {e}; the run is ended on every rank, the last complete checkpoint is kept",
+              file=sys.stderr, flush=True)
+        _end_now(comm, 2)
+    except KeyboardInterrupt:  # a second Ctrl-C: no final checkpoint, no rank left behind
+        print(f"{prefix}: interrupted twice: ended at once, the last checkpoint is kept", file=sys.stderr, flush=True)
+        if comm.Get_size() > 1:
+            _end_now(comm, 130)
+        return 130
     except Exception:
         # a failure on one rank only: say where, then end all ranks instead of hanging them
         print(f"{prefix}: unexpected failure:\n{traceback.format_exc()}", file=sys.stderr, flush=True)
         if comm.Get_size() > 1:
-            # MPI_Abort ends the job at once, and the launcher can drop output still in its pipes
-            # (seen once in ~100 runs, under load): give it a moment to forward the message
-            import time
-            time.sleep(0.5)
-            comm.Abort(1)
+            _end_now(comm, 1)
         return 1
+
+
+def _end_now(comm, code: int):
+    """End this process and, under MPI, every rank (MPI_Abort), after the message is out."""
+    import os
+    sys.stdout.flush()
+    sys.stderr.flush()
+    if comm.Get_size() > 1:
+        # MPI_Abort ends the job at once, and the launcher can drop output still in its pipes
+        # (seen once in ~100 runs, under load): give it a moment to forward the message
+        time.sleep(0.5)
+        comm.Abort(code)
+    os._exit(code)
 
 
 if __name__ == "__main__":

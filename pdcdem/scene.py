@@ -64,7 +64,30 @@ def _angle(v):
 def _radii(v):
     if len(v) != 2:
         return "must list exactly two radii (grain 1, grain 2)"
+    if not all(isinstance(r, (int, float)) and not isinstance(r, bool) for r in v):
+        return "must list two numbers (radii in m)"
+    if not all(math.isfinite(r) for r in v):
+        return "must list finite radii"
     return None if all(r > 0 for r in v) else "every radius must be > 0"
+
+
+def _at_most(n, why):
+    return lambda v: None if v <= n else f"must be <= {n} ({why})"
+
+
+def _between(lo, hi, why=""):
+    return lambda v: None if lo <= v <= hi else f"must lie in [{lo}, {hi}]{why}"
+
+
+def _file_name(v):
+    """scene.name names the output files (OUT/NAME.h5): it must stay a name inside -o."""
+    if not v.strip() or v in (".", "..") or any(c in v for c in "/\\\0"):
+        return "must be a file name: not empty, no '/', '\\' or NUL, not '.' or '..' (it names OUT/NAME.h5)"
+    return None
+
+
+# the largest step count a run may have: step counts and step*dt stay exact in float64 below it
+MAX_STEPS = 2 ** 53
 
 
 FLOAT = (float, int)
@@ -72,11 +95,13 @@ OPT_FLOAT = (float, int, type(None))
 
 SCHEMA: tuple[Key, ...] = (
     # --- what the scene is
-    Key("scene", "name", str, "unnamed", "-", "Scene name, stored in every output file."),
+    Key("scene", "name", str, "unnamed", "-", "Scene name, stored in every output file; names them (OUT/NAME.h5).",
+        _file_name),
     Key("scene", "description", str, "", "-", "One line saying what the scene shows."),
     Key("scene", "method", str, "dcdem", "-", "Contact model: standard DEM or distributed-contact DEM.",
         choices=("dem", "dcdem")),
-    Key("scene", "seed", int, 1, "-", "Seed of the random initial packing."),
+    Key("scene", "seed", int, 1, "-", "Seed of the random initial packing (0 to 2^32 - 1).",
+        _between(0, 2 ** 32 - 1, " (a 32-bit seed)")),
     # --- grains
     Key("grains", "density", FLOAT, 1000.0, "kg/m^3", "Grain material density rho.", _positive),
     Key("grains", "mass_model", str, "disk", "-",
@@ -97,7 +122,7 @@ SCHEMA: tuple[Key, ...] = (
         "impact_pair: normal approach speed v_n of grain 1 towards grain 2 (grain 2 starts at rest).",
         _positive),
     Key("initial", "gap", FLOAT, 6e-4, "m",
-        "impact_pair: initial surface gap along the line of centres (< 0 overlaps and is refused)."),
+        "impact_pair: initial surface gap along the line of centres (< 0 overlaps and is refused).", _non_negative),
     Key("initial", "velocity", str, "linear_shear", "-",
         "random_pack: start at rest or with the linear profile between the two wall speeds.",
         choices=("rest", "linear_shear")),
@@ -117,7 +142,8 @@ SCHEMA: tuple[Key, ...] = (
     Key("contact", "clip_tensile", bool, False, "-",
         "Clip the normal force at 0 so the dashpot never pulls (raises e_n above the set value)."),
     # --- distributed contacts (SPEC section 3)
-    Key("dcdem", "points", int, 90, "-", "Number of surface points Np per grain.", _at_least(3)),
+    Key("dcdem", "points", int, 90, "-", "Number of surface points Np per grain (at most 100000).",
+        lambda v: _at_least(3)(v) or _at_most(100_000, "the paper uses 30 to 900")(v)),
     Key("dcdem", "weight_exponent", FLOAT, 4.0, "-",
         "Exponent q of the weight alpha = (|n_A.n_B| dx)^q (paper eq. 4: q = 4).", _positive),
     Key("dcdem", "candidate_radius", str, "ds", "-",
@@ -129,7 +155,8 @@ SCHEMA: tuple[Key, ...] = (
     Key("dcdem", "symmetrise", bool, False, "-",
         "Replace each pair force by the mean of F_AB and -F_BA (off: the paper's asymmetric forces)."),
     Key("dcdem", "history_slots", int, 96, "-",
-        "Tangential springs kept per grain (one per contacting point and partner).", _at_least(1)),
+        "Tangential springs kept per grain (one per contacting point and partner; at most 100000).",
+        lambda v: _at_least(1)(v) or _at_most(100_000, "a grain's points times its partners stay far below")(v)),
     # --- time integration (SPEC section 4)
     Key("time", "integrator", str, "velocity_verlet", "-", "Time integrator.",
         choices=("velocity_verlet", "semi_implicit_euler")),
@@ -151,7 +178,8 @@ SCHEMA: tuple[Key, ...] = (
     Key("output", "snapshot_every", OPT_FLOAT, None, "s", "Simulated time between snapshots (none: first and last only).",
         _positive),
     Key("output", "profiles", bool, False, "-", "Write binned y-profiles (velocity, temperature, solid fraction, spin)."),
-    Key("output", "profile_bins", int, 25, "-", "Number of y bins of the profiles.", _at_least(1)),
+    Key("output", "profile_bins", int, 25, "-", "Number of y bins of the profiles (at most 100000).",
+        lambda v: _at_least(1)(v) or _at_most(100_000, "bins far thinner than a grain hold no grain")(v)),
     Key("output", "profile_every", FLOAT, 0.01, "s", "Simulated time between profile samples.", _positive),
     Key("output", "profile_window", FLOAT, 1.0, "s", "Averaging window of a written profile.", _positive),
     Key("output", "impact", bool, False, "-",
@@ -194,9 +222,10 @@ def _type_name(typ) -> str:
 class Scene:
     """A validated, immutable scene. Read values as `scene["contact.k_n"]` or `scene.contact.k_n`."""
 
-    def __init__(self, values: dict[str, Any], source: str):
+    def __init__(self, values: dict[str, Any], source: str, notes: tuple[str, ...] = ()):
         object.__setattr__(self, "_values", dict(values))
         object.__setattr__(self, "source", source)
+        object.__setattr__(self, "notes", tuple(notes))  # warnings for the user (keys set but unused)
 
     def __getitem__(self, path: str):
         return self._values[path]
@@ -277,6 +306,8 @@ def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
             err = _check(key, v)
             if err:
                 errors.append(err)
+            elif key.type is list:
+                values[path] = [float(x) for x in v]
             else:
                 values[path] = float(v) if key.type in (FLOAT, OPT_FLOAT) and v is not None else v
     if errors:
@@ -316,13 +347,65 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in resources.files("pdcdem.scenes").iterdir() if p.name.endswith(".toml"))
 
 
+# key -> (does it apply to this scene?, when it does): a key set where it does not apply is
+# ignored, and the user is told (Scene.notes)
+APPLIES = {
+    **{f"initial.{k}": (lambda v: v["initial.kind"] == "impact_pair", "initial.kind = 'impact_pair'")
+       for k in ("radii", "impact_angle", "normal_speed", "gap")},
+    **{k: (lambda v: v["initial.kind"] == "random_pack", "initial.kind = 'random_pack'")
+       for k in ("grains.radius", "grains.count", "initial.velocity", "initial.fluctuation", "scene.seed")},
+    **{f"domain.{k}": (lambda v: v["domain.y_boundary"] != "none", "domain.y_boundary = 'walls' or 'lees_edwards'")
+       for k in ("length_x", "length_y")},
+    **{f"domain.wall_velocity_{k}": (lambda v: v["domain.y_boundary"] == "walls", "domain.y_boundary = 'walls'")
+       for k in ("bottom", "top")},
+    "domain.shear_rate": (lambda v: v["domain.y_boundary"] == "lees_edwards", "domain.y_boundary = 'lees_edwards'"),
+    "grains.thickness": (lambda v: v["grains.mass_model"] == "disk", "grains.mass_model = 'disk'"),
+    **{f"dcdem.{k}": (lambda v: v["scene.method"] == "dcdem", "scene.method = 'dcdem'")
+       for k in ("points", "weight_exponent", "candidate_radius", "overlap_measure", "symmetrise")},
+    "time.steps_per_collision": (lambda v: v["time.dt"] is None, "time.dt is not given"),
+    "contact.poisson": (lambda v: v["contact.k_t"] is None, "contact.k_t is not given (it sets the default k_t)"),
+    **{f"output.profile_{k}": (lambda v: v["output.profiles"], "output.profiles = true")
+       for k in ("bins", "every", "window")},
+    "output.surface_force_time": (lambda v: v["output.impact"], "output.impact = true"),
+}
+
+
+def unused_keys(table: dict, scene: Scene) -> list[str]:
+    """Warnings for the keys `table` sets that this scene does not use."""
+    notes = []
+    for section, sub in table.items():
+        for name in sub if isinstance(sub, dict) else ():
+            path = f"{section}.{name}"
+            rule = APPLIES.get(path)
+            if rule is not None and not rule[0](scene._values):
+                notes.append(f"{scene.source}: '{path}' is set but not used by this scene (it applies only with "
+                             f"{rule[1]}); remove it, or set the key it depends on")
+    return notes
+
+
+def _read_scene_file(path: Path, name_or_path: str) -> str:
+    if not path.exists():
+        raise SceneError(f"scene file {name_or_path!r} does not exist")
+    if not path.is_file():
+        raise SceneError(f"scene file {name_or_path!r} is a {'folder' if path.is_dir() else 'special file'}, "
+                         "not a .toml file")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise SceneError(f"scene file {name_or_path!r} cannot be read ({e.strerror or e})") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(f"scene file {name_or_path!r} is not a text (UTF-8) file (byte {e.start}); a scene is a "
+                         "TOML file: `python -m pdcdem scenes --keys` lists its keys") from None
+
+
 def load(name_or_path: str, overrides: list[str] = ()) -> Scene:
-    """Load a built-in scene by name or a TOML file by path, then apply `--set` overrides."""
+    """Load a built-in scene by name or a TOML file by path, then apply `--set` overrides.
+    The scene's `notes` warn of keys it sets but does not use, and of a file that sets none."""
     path = Path(name_or_path)
     if path.suffix == ".toml" or path.exists():
-        if not path.exists():
-            raise SceneError(f"scene file {name_or_path!r} does not exist")
-        text, source = path.read_text(), str(path)
+        text, source = _read_scene_file(path, name_or_path), str(path)
     elif name_or_path in builtin_names():
         text = resources.files("pdcdem.scenes").joinpath(name_or_path + ".toml").read_text()
         source = f"built-in scene {name_or_path}"
@@ -332,11 +415,63 @@ def load(name_or_path: str, overrides: list[str] = ()) -> Scene:
         table = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{source}: not valid TOML: {e}") from None
+    notes = []
+    if not table:
+        notes.append(f"{source} sets no keys: every key takes its default (`python -m pdcdem scenes --keys` lists "
+                     "them)")
     for item in overrides:
         key, value = parse_override(item)
         section, name = key.split(".")
+        if not isinstance(table.get(section, {}), dict):
+            raise SceneError(f"{source}: [{section}] must be a table of keys")
         table.setdefault(section, {})[name] = value
-    return from_dict(table, source)
+    scene = from_dict(table, source)
+    return Scene(scene._values, source, notes + unused_keys(table, scene))
+
+
+def step_count(scene: Scene, dt: float) -> int:
+    """Steps to time.t_end with time step dt; SceneError if too many to count exactly."""
+    steps = scene["time.t_end"] / dt
+    if not steps < MAX_STEPS:
+        raise SceneError(f"{scene.source}: time.t_end = {scene['time.t_end']:g} s is {steps:.3g} steps of "
+                         f"dt = {dt:.4g} s, more than the {MAX_STEPS:.3g} a run can count exactly; lower time.t_end")
+    return int(math.ceil(steps - 1e-9))
+
+
+def memory_estimate(scene: Scene) -> dict[str, float]:
+    """Bytes of the largest arrays a run of this scene makes, by the key that sizes them
+    (all ranks together): surface points, tangential-spring slots, profile bins."""
+    n = 2 if scene["initial.kind"] == "impact_pair" else scene["grains.count"]
+    points = scene["dcdem.points"] if scene.is_dcdem else 0
+    out = {
+        # owned, assembled and halo copies of (x, y) per point; per-point force buffers with impact
+        "dcdem.points": n * points * 8.0 * (6 + (3 if scene["output.impact"] else 0)),
+        # current, spare and new lists of (partner, point, xi) per slot
+        "dcdem.history_slots": n * scene["dcdem.history_slots"] * 20.0 * 3,
+        "output.profile_bins": 0.0,
+    }
+    if scene["output.profiles"]:
+        bins = scene["output.profile_bins"]
+        span = min(bins, 2.0 * scene["grains.radius"] * bins / scene["domain.length_y"] + 2)
+        out["output.profile_bins"] = bins * 8.0 * 40 + n * span * 8.0 * 6  # sums; grain-bin overlaps
+    return out
+
+
+def check_memory(scene: Scene, ranks: int = 1, memory: float | None = None):
+    """Refuse, before anything is allocated, a scene whose arrays need more memory than
+    `ranks` machines like this one have (`memory`: bytes of one; default this machine's)."""
+    import os
+    if memory is None:
+        try:
+            memory = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            return
+    need = memory_estimate(scene)
+    key = max(need, key=need.get)
+    if sum(need.values()) > memory * max(1, ranks):
+        raise SceneError(f"{scene.source}: {key} = {scene[key]} needs about {need[key] / 1e9:.3g} GB of memory "
+                         f"({sum(need.values()) / 1e9:.3g} GB in all), more than the {memory / 1e9:.3g} GB of this "
+                         f"machine{f' times {ranks} ranks' if ranks > 1 else ''}; lower {key}")
 
 
 def keys_markdown() -> str:

@@ -32,7 +32,7 @@ from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .physics.law import LAW_CT_RATIO, LAW_KT, damping_beta, make_law
 from .physics.neighbours import entry_owners, max_displacement, neighbour_lists, spatial_order
-from .scene import Scene, SceneError
+from .scene import Scene, SceneError, step_count
 from .state import Assembled, Grains, resized
 
 # Test hook only: "RANK:STEP:nan|raise" makes one rank go bad at one step (a grain's velocity
@@ -92,7 +92,7 @@ class Simulation:
         self.dt = self._time_step(mass, inertia, radius)
         self.step_count = 0
         self.t = 0.0
-        self.n_steps = int(math.ceil(scene["time.t_end"] / self.dt - 1e-9))
+        self.n_steps = step_count(scene, self.dt)  # (SceneError if too many to count)
 
         self.box = self._box(pos)
         r_max = float(radius.max())

@@ -1,4 +1,5 @@
 """Scene files are validated into a frozen Scene; bad input is refused naming key and fix."""
+import re
 from pathlib import Path
 
 import numpy as np
@@ -69,8 +70,10 @@ def test_unknown_section_and_bad_toml(tmp_path):
 
 
 def test_overlapping_initial_grains_are_refused():
-    with pytest.raises(SceneError, match="initial grains 0 and 1 overlap"):
-        Simulation(scn.load("oblique_impact", ["initial.gap=-1e-3"]), MPI.COMM_SELF)
+    # a negative gap is refused by its key (far below zero it would put the grains apart again)
+    for gap in (-1e-3, -0.5):
+        with pytest.raises(SceneError, match=re.escape(f"'initial.gap' = {gap!r} must be >= 0")):
+            scn.load("oblique_impact", [f"initial.gap={gap}"])
     pos = np.array([[0.01, 0.5], [0.99, 0.5]])  # overlapping across the periodic x seam
     with pytest.raises(SceneError, match="overlap"):
         check_no_overlap(pos, np.full(2, 0.02), length_x=1.0)

@@ -19,9 +19,15 @@ joined by virtual datasets) to NAME.checkpoint.h5.tmp, and rank 0 renames it ove
 previous checkpoint only once every rank has closed it: a crash mid-checkpoint leaves the
 previous one intact. Surface points are not stored: they are rigid in this version and
 rebuilt from position and angle (store them once grains deform).
+
+Every dataset carries HDF5's Fletcher-32 checksum (a flipped byte fails the read), and a
+checkpoint is checked against physics before a restart uses it (`check_state`: grains
+inside the cell and near their last list-build position, radii and masses as the scene makes
+them): a damaged checkpoint is refused with a named CheckpointError, never continued.
 """
 from __future__ import annotations
 
+import math
 import os
 import shutil
 import tomllib
@@ -32,7 +38,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .collective import H5Set, id_blocks
+from .collective import H5Set, free_bytes, id_blocks, writing
 
 FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 2
 # checkpoint field -> (Grains attribute, per-grain shape, dtype)
@@ -58,10 +64,10 @@ def checkpoint_path(h5_path: Path) -> Path:
     return h5_path.with_name(h5_path.stem + ".checkpoint.h5")
 
 
-def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file: str):
+def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file: str, space=free_bytes):
     """Collective. `recorders`: name -> {key: scalar or array}. Scalars become attributes and
     must be equal on every rank; arrays must have the same shape on every rank, and rank 0's
-    values are stored."""
+    values are stored. space: folder -> free bytes (collective.H5Set.check_space)."""
     path = Path(path)
     g, strips = sim.grains, sim.strips
     k_max = int(strips.max([float(g.h_n.max()) if len(g) else 0.0])[0])
@@ -76,7 +82,9 @@ def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file:
     parts = path.with_name(path.stem + ".parts")
     step_parts = parts / f"s{sim.step_count:010d}"
     tmp = path.with_name(path.name + ".tmp")
-    hset = H5Set(tmp, strips, kind, sim.comm, parts=step_parts)
+    hset = H5Set(tmp, strips, kind, sim.comm, parts=step_parts, space=space, checksum=True)
+    extra = sum(np.asarray(v).nbytes for state in recorders.values() for v in state.values())
+    hset.check_space(rows.nbytes + (extra + len(sim.scene.to_toml()) + 64 * 1024 if strips.rank == 0 else 0))
     hset.clear()
     with hset.open("w") as h:
         h.attrs("/", {"format": FORMAT, "format_version": FORMAT_VERSION, "step": sim.step_count,
@@ -104,7 +112,8 @@ def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file:
                     h.put_global(f"recorders/{rec}/{key}", value, np.shape(value), np.asarray(value).dtype)
         h.attrs("/", {"complete": 1})
     if strips.rank == 0:
-        os.replace(tmp, path)
+        with writing(path):
+            os.replace(tmp, path)
         if parts.exists():  # part folders of older checkpoints (virtual writer)
             for old in parts.iterdir():
                 if old != step_parts:
@@ -187,7 +196,7 @@ def read_checkpoint(path: Path, scene=None, dt: float | None = None) -> Checkpoi
             for rec, group in f.get("recorders", {}).items():
                 state = dict(group.attrs)
                 for key, d in group.items():
-                    state[key] = d[()]
+                    state[key] = _read(f, f"recorders/{rec}/{key}", d.shape, path)
                 recorders[rec] = state
             ck = Checkpoint(path, int(f.attrs["step"]), float(f.attrs["time"]), float(f.attrs["dt"]),
                             int(f.attrs["build_step"]), str(f.attrs["scene_toml"]), str(f.attrs["snapshot_file"]), grains, history, recorders)
@@ -209,17 +218,79 @@ def _read(f, name, shape, path):
     d = f[name]
     if d.shape != shape:
         raise CheckpointError(f"{path}: /{name} has shape {d.shape}, expected {shape}; the checkpoint is corrupt")
-    return d[()]
+    try:
+        return d[()]
+    except OSError as e:  # HDF5 reports a Fletcher-32 mismatch as a failed filter
+        why = "its checksum does not match (a changed byte)" if "filter" in str(e).lower() or \
+            "checksum" in str(e).lower() else _first_line(e)
+        raise CheckpointError(f"{path}: dataset /{name} cannot be read: {why}; the checkpoint is corrupt: use an "
+                              "earlier checkpoint or start afresh") from None
 
 
 def _same_scene(ck: Checkpoint, scene):
-    from ..scene import SCHEMA, from_dict
-    was = from_dict(tomllib.loads(ck.scene_toml), f"{ck.path}")
+    from ..scene import SCHEMA, SceneError, from_dict
+    try:
+        was = from_dict(tomllib.loads(ck.scene_toml), f"{ck.path}")
+    except (tomllib.TOMLDecodeError, SceneError) as e:
+        raise CheckpointError(f"{ck.path}: the scene stored in it (attribute scene_toml) is not a valid scene "
+                              f"({_first_line(e)}); the checkpoint is corrupt: use an earlier checkpoint or start "
+                              "afresh") from None
     diff = [k.path for k in SCHEMA if not k.path.startswith(MAY_CHANGE) and was[k.path] != scene[k.path]]
     if diff:
         shown = ", ".join(f"{k} = {was[k]!r} there, {scene[k]!r} here" for k in diff)
         raise CheckpointError(f"{ck.path} was written by a different scene: {shown}; only time.t_end and "
                               "output/parallel/guards keys may change on a restart")
+
+
+def check_state(ck: Checkpoint, sim):
+    """Refuse a checkpoint whose state the scene cannot have produced (a damaged file that
+    still reads): a CheckpointError naming the first grain and the check. Grains must be
+    those of the scene (count, ids, radii, masses), finite, and inside the cell as it stood
+    at the last list build, with pos_ref there and pos within the skin of it (a grain that
+    has moved half the skin since the build triggers the next build)."""
+    from ..initial import grain_mass
+    s, g, path = sim.scene, ck.grains, ck.path
+    impact = s["initial.kind"] == "impact_pair"
+    n = len(g["gid"])
+    expected = 2 if impact else s["grains.count"]
+    if n != expected:
+        raise CheckpointError(f"{path} holds {n} grains, the scene makes {expected}; the checkpoint is corrupt or "
+                              "of another scene")
+    if not np.array_equal(g["gid"], np.arange(n)):
+        raise CheckpointError(f"{path}: grain ids are not 0..{n - 1}; the checkpoint is corrupt")
+    radius = np.array(s["initial.radii"], float) if impact else np.full(n, s["grains.radius"])
+    mass, inertia = grain_mass(s, radius)
+    for name, want in (("radius", radius), ("mass", mass), ("inertia", inertia)):
+        bad = np.flatnonzero(~np.isclose(g[name], want, rtol=1e-12, atol=0.0))
+        if len(bad):
+            raise CheckpointError(f"{path}: grain {bad[0]} has {name} {g[name][bad[0]]!r}, the scene gives "
+                                  f"{want[bad[0]]!r}; the checkpoint is corrupt")
+    for name in ("pos", "vel", "angle", "spin", "force", "torque", "pos_ref"):
+        bad = np.flatnonzero(~np.isfinite(g[name].reshape(n, -1)).all(axis=1))
+        if len(bad):
+            raise CheckpointError(f"{path}: grain {bad[0]} has a non-finite {name}; the checkpoint is corrupt")
+    h_n = g["h_n"]
+    if len(h_n) and (h_n.min() < 0 or h_n.max() > sim.slots):
+        a = int(np.flatnonzero((h_n < 0) | (h_n > sim.slots))[0])
+        raise CheckpointError(f"{path}: grain {a} has {h_n[a]} tangential springs (0 to {sim.slots} possible); "
+                              "the checkpoint is corrupt")
+    box, skin = sim.box, sim.skin
+    if math.isfinite(box.length_x):
+        slack = float(radius.max()) + skin
+        lo, hi = np.array([-slack, -slack]), np.array([box.length_x + slack, box.length_y + slack])
+        out = np.flatnonzero(((g["pos_ref"] < lo) | (g["pos_ref"] > hi)).any(axis=1))
+        if len(out):
+            a = int(out[0])
+            raise CheckpointError(f"{path}: grain {a} was at {tuple(g['pos_ref'][a])} m at the last list build, "
+                                  f"outside the cell [0, {box.length_x:g}] x [0, {box.length_y:g}] m; the checkpoint "
+                                  "is corrupt")
+    moved = np.hypot(*(g["pos"] - g["pos_ref"]).T)
+    far = np.flatnonzero(moved > skin * (1 + 1e-9) + 1e-12 * max(1.0, float(np.abs(g["pos_ref"]).max(initial=0))))
+    if len(far):
+        a = int(far[0])
+        raise CheckpointError(f"{path}: grain {a} is {moved[a]:.6g} m from its position at the last list build, "
+                              f"farther than neighbours.skin = {skin:.6g} m allows (a build follows half of it); "
+                              "the checkpoint is corrupt")
 
 
 def _first_line(e) -> str:
@@ -251,6 +322,6 @@ class Checkpoints:
         import time
         t0 = time.perf_counter()
         states = {r.checkpoint_name: r.checkpoint_state() for r in sim.recorders if hasattr(r, "checkpoint_name")}
-        write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name)
+        write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name, self.output.space)
         self.last_step = sim.step_count
         self.seconds += time.perf_counter() - t0

@@ -19,10 +19,19 @@ Two ways to put the slices in a file (`writer_kind`):
 
 Every method of `Handle` is called by all ranks in the same order with the same shapes;
 data that only rank 0 holds (profiles, step, time) is passed as None elsewhere.
+
+A full disk must not hang the ranks: once one rank's HDF5 call fails inside a collective
+operation the others may wait in it for ever, and no reduction after it is ever reached. So
+every output first asks `H5Set.check_space` (collective): rank 0 compares the folder's free
+space with the output's size plus a margin and all ranks refuse it together (`NoSpace`)
+before anything is written. A write that fails all the same (a quota, another program
+filling the disk) raises `WriteFailed` on its rank alone; the command line then prints it and
+ends every rank (MPI_Abort), as it does for any failure of one rank.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import shutil
 from pathlib import Path
@@ -32,6 +41,49 @@ import numpy as np
 
 KINDS = ("mpio", "virtual")
 ENV = "PDCDEM_HDF5_WRITER"  # auto | mpio | virtual
+
+
+# free space an output leaves untouched besides its own bytes: HDF5's bookkeeping (object
+# headers, chunk indexes, the metadata flushed at close) and the file system's blocks
+SPACE_MARGIN = 256 * 1024
+# chunk size of a checksummed table (the checksum is per chunk)
+CHECKSUM_CHUNK_BYTES = 1 << 20
+SPACE_FRACTION = 0.1
+
+
+class NoSpace(ValueError):
+    """Refused on every rank before writing: the folder has too little free space."""
+
+
+class WriteFailed(RuntimeError):
+    """A write failed on this rank (the others may be waiting in a collective call)."""
+
+
+def free_bytes(folder: Path) -> int:
+    """Space a new file may take in `folder` (what `df` calls available), or in the nearest
+    existing folder above it (where it will be made)."""
+    folder = Path(folder).absolute()
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    return shutil.disk_usage(folder).free
+
+
+def describe_failure(path: Path, e: BaseException) -> str:
+    text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+    if getattr(e, "errno", None) == errno.ENOSPC or "No space left on device" in str(e):
+        return f"no space left on device writing {path} ({text})"
+    return f"could not write {path} ({text})"
+
+
+@contextlib.contextmanager
+def writing(path: Path):
+    """Turn a failed write of `path` (h5py: OSError or RuntimeError) into WriteFailed naming it."""
+    try:
+        yield
+    except (OSError, RuntimeError) as e:
+        if isinstance(e, WriteFailed):
+            raise
+        raise WriteFailed(describe_failure(path, e)) from e
 
 
 def has_mpio() -> bool:
@@ -70,8 +122,13 @@ class H5Set:
     """One HDF5 file written by all ranks, opened and closed per output so that a crash
     leaves the file as it was after the last output."""
 
-    def __init__(self, path: Path, strips, kind: str, comm, parts: Path | None = None):
+    def __init__(self, path: Path, strips, kind: str, comm, parts: Path | None = None, space=free_bytes,
+                 checksum: bool = False):
+        """space: folder -> free bytes (a test gives one that overstates it, to make a write
+        reach a full disk); checksum: tables (put_rows, put_global) carry HDF5's Fletcher-32
+        checksum, so a changed byte fails the read instead of being read."""
         self.path, self.strips, self.kind, self.comm = Path(path), strips, kind, comm
+        self.space, self.checksum = space, checksum
         self.rank = strips.rank
         # virtual: part files in a folder next to the main file, named relative to it
         self.parts = Path(parts) if parts else self.path.with_name(self.path.name + ".parts")
@@ -83,35 +140,49 @@ class H5Set:
     def clear(self):
         """Start afresh: remove the main file's old part folder (rank 0, then all wait)."""
         if self.rank == 0:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            if self.parts.exists():
-                shutil.rmtree(self.parts)
-            if self.kind == "virtual":
-                self.parts.mkdir(parents=True)
+            with writing(self.parts):
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                if self.parts.exists():
+                    shutil.rmtree(self.parts)
+                if self.kind == "virtual":
+                    self.parts.mkdir(parents=True)
         self.sync()
 
     def sync(self):
         self.strips.max([0.0])
 
+    def check_space(self, nbytes: float, what: Path | None = None):
+        """Collective, before an output of about `nbytes` (this rank's share): NoSpace on
+        every rank if the folder has less free space than all shares plus the margin."""
+        free = float(self.space(self.path.parent)) if self.rank == 0 else 0.0
+        free, need = self.strips.sum([free, float(nbytes)])  # (only rank 0 adds the free space)
+        margin = SPACE_MARGIN + SPACE_FRACTION * need
+        if free < need + margin:
+            raise NoSpace(f"no space left on device writing {what or self.path}: {free / 1e6:.3g} MB free in "
+                          f"{self.path.parent}, the output needs about {(need + margin) / 1e6:.3g} MB; nothing of "
+                          "it was written, and the files written before are intact")
+
     @contextlib.contextmanager
     def open(self, mode: str = "a"):
         if self.kind == "mpio":
-            f = h5py.File(self.path, mode, driver="mpio", comm=self.comm)
-            try:
-                yield Handle(self, f, None)
-            finally:
-                f.close()
-            return
-        main = h5py.File(self.path, mode) if self.rank == 0 else None
-        part = None
-        try:
-            part = h5py.File(self.part, mode)
-            yield Handle(self, main, part)
-        finally:
-            for f in (part, main):
-                if f is not None:
+            with writing(self.path):
+                f = h5py.File(self.path, mode, driver="mpio", comm=self.comm)
+                try:
+                    yield Handle(self, f, None)
+                finally:
                     f.close()
-            self.sync()  # the set is complete on every rank when open() returns
+            return
+        with writing(self.path):
+            main = h5py.File(self.path, mode) if self.rank == 0 else None
+            part = None
+            try:
+                part = h5py.File(self.part, mode)
+                yield Handle(self, main, part)
+            finally:
+                for f in (part, main):
+                    if f is not None:
+                        f.close()
+        self.sync()  # the set is complete on every rank when open() returns
 
 
 class Handle:
@@ -159,7 +230,7 @@ class Handle:
             return
         if path in f:
             del f[path]
-        d = f.create_dataset(path, shape=tuple(shape), dtype=dtype)
+        d = f.create_dataset(path, shape=tuple(shape), dtype=dtype, **self._filters(shape))
         self._write(d, (0,) * len(shape), None if value is None else np.asarray(value, dtype).reshape(shape))
 
     def append_global(self, path: str, value, shape=(), dtype=np.float64) -> int:
@@ -185,6 +256,13 @@ class Handle:
                 dset[tuple(slice(s, s + n) for s, n in zip(start, value.shape))] = value
             return
         _collective_write(dset, start, value if (self.rank0 and value is not None) else None, self.xfer)
+
+    def _filters(self, shape) -> dict:
+        """Dataset options of a table of `shape`: the checksum (which needs chunks) if asked."""
+        if not self.set.checksum or 0 in tuple(shape):
+            return {}
+        rows = max(1, min(int(shape[0]), CHECKSUM_CHUNK_BYTES // (8 * max(1, int(np.prod(shape[1:]))))))
+        return {"fletcher32": True, "chunks": (rows,) + tuple(shape[1:])}
 
     # ---- per-grain tables (every rank writes its id block)
     def set_block(self, offset: int, n: int, n_total: int):
@@ -227,7 +305,8 @@ class Handle:
         rows = np.asarray(rows, dtype)
         shape = rows.shape[1:]
         if self.mpio:
-            d = self.main.create_dataset(path, shape=(n_total,) + shape, dtype=dtype, fill_time="never")
+            d = self.main.create_dataset(path, shape=(n_total,) + shape, dtype=dtype, fill_time="never",
+                                         **self._filters((n_total,) + shape))
             if n_total:  # (an empty dataset has no storage to write to; every rank knows n_total)
                 _collective_write(d, (offset,) + (0,) * len(shape), rows if n else None, self.xfer)
             return
@@ -236,7 +315,8 @@ class Handle:
                 self.main.create_dataset(path, shape=(0,) + shape, dtype=dtype)
             return
         if n:
-            self.part.create_dataset(path, data=rows.reshape((n,) + shape), dtype=dtype)
+            self.part.create_dataset(path, data=rows.reshape((n,) + shape), dtype=dtype,
+                                     **self._filters((n,) + shape))
         if self.rank0:
             self._virtual(path, (n_total,) + shape, None, dtype, unlimited=False)
 

@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .collective import ENV, H5Set, has_mpio, id_blocks, writer_kind
+from .collective import ENV, H5Set, free_bytes, has_mpio, id_blocks, writer_kind, writing
 
 # H5MD element -> (Grains attribute, per-grain shape, dtype, unit)
 SNAPSHOT_FIELDS = {
@@ -40,7 +40,11 @@ PROFILES = "observables/profiles"
 
 
 class OutputError(ValueError):
-    """An existing output file that a restart cannot continue."""
+    """An output that cannot be written or continued; the message names the file and the fix."""
+
+
+# bytes of the HDF5 objects an output adds besides its data (headers, links, attributes)
+HEADER_BYTES = 16 * 1024
 
 
 def table_of(fields: dict, spec: dict) -> np.ndarray:
@@ -72,12 +76,14 @@ class Output:
     """One run's file. Every method is collective: all ranks call it at the same step."""
 
     def __init__(self, path: Path, strips, comm, n_grains: int, parameters: dict, box=None,
-                 writer: str | None = None, resume_step: int | None = None, log=None):
+                 writer: str | None = None, resume_step: int | None = None, log=None, space=free_bytes):
+        """space: folder -> free bytes, asked before each output (collective.H5Set)."""
         self.path = Path(path)
         self.strips, self.rank = strips, strips.rank
         self.n_grains = int(n_grains)
         self.kind = writer_kind(writer)
-        self.file = H5Set(self.path, strips, self.kind, comm)
+        self.space = space
+        self.file = H5Set(self.path, strips, self.kind, comm, space=space)
         self.frames: list[tuple[int, float]] = []  # (step, time) of the snapshots, on every rank
         self.seconds = 0.0  # wall time spent writing snapshots
         self.log = log or (lambda text: None)
@@ -91,12 +97,15 @@ class Output:
             self._create(parameters, box)
 
     @classmethod
-    def of(cls, sim, path: Path, writer: str | None = None, resume_step: int | None = None) -> "Output":
+    def of(cls, sim, path: Path, writer: str | None = None, resume_step: int | None = None,
+           space=free_bytes) -> "Output":
         kind = writer_kind(writer)
         n = int(sim.strips.sum([len(sim.grains)])[0])
-        return cls(path, sim.strips, sim.comm, n, run_parameters(sim, kind), sim.box, kind, resume_step, sim.log)
+        return cls(path, sim.strips, sim.comm, n, run_parameters(sim, kind), sim.box, kind, resume_step, sim.log,
+                   space)
 
     def _create(self, parameters: dict, box):
+        self.file.check_space(HEADER_BYTES + sum(len(str(v)) for v in parameters.values()) if self.rank == 0 else 0)
         self.file.clear()
         with self.file.open("w") as h:
             h.attrs("h5md", {"version": np.array([1, 1])})
@@ -113,7 +122,30 @@ class Output:
                 h.attrs(f"{GRAINS}/box", {"dimension": 2, "boundary": np.array(["none", "none"], dtype="S8")})
 
     def _resume(self, step: int, parameters: dict):
-        """Continue an existing file after a restart at `step`: drop what came after it."""
+        """Continue an existing file after a restart at `step`: drop what came after it.
+        Every rank reads the same file, so all reach the same verdict on a bad one."""
+        try:
+            self._resume_read(step)
+        except OutputError:
+            raise
+        except (OSError, KeyError, ValueError, RuntimeError) as e:
+            text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise OutputError(f"the snapshot file {self.path} cannot be continued ({text}): it may be truncated or "
+                              "corrupt; move it aside and restart with --new-snapshots to write a new one from the "
+                              "checkpoint's step") from None
+        self.file.sync()  # nobody opens it for writing while another rank still reads (file locks)
+        self.file.check_space(HEADER_BYTES if self.rank == 0 else 0)
+        with self.file.open("a") as h:
+            for name in SNAPSHOT_FIELDS:
+                for item in ("value", "step", "time"):
+                    h.truncate(f"{GRAINS}/{name}/{item}", self._keep_snap)
+            for name in self._profile_series:
+                for item in ("value", "step", "time"):
+                    h.truncate(f"{PROFILES}/{name}/{item}", self._keep_prof)
+            h.attrs("parameters", {"restarted_at_steps": np.append(self._restarts, step),
+                                   "ranks_after_restart": self.strips.size})
+
+    def _resume_read(self, step: int):
         with h5py.File(self.path, "r") as f:  # every rank reads; nobody writes yet
             par = f["parameters"].attrs
             was, parts = str(par.get("writer", "mpio")), int(par.get("part_files", 0))
@@ -131,18 +163,11 @@ class Output:
                 complete = f[f"{PROFILES}/complete/value"][:]
                 # a window cut short by the stop is continued by the restarted run
                 keep_prof = int(np.sum((p_step < step) | ((p_step == step) & (complete == 1))))
-            profile_series = list(f[PROFILES].keys()) if PROFILES in f else []
-            restarts = np.asarray(par.get("restarted_at_steps", np.zeros(0, np.int64)), np.int64)
-        self.file.sync()  # nobody opens it for writing while another rank still reads (file locks)
-        with self.file.open("a") as h:
-            for name in SNAPSHOT_FIELDS:
-                for item in ("value", "step", "time"):
-                    h.truncate(f"{GRAINS}/{name}/{item}", keep_snap)
-            for name in profile_series:
-                for item in ("value", "step", "time"):
-                    h.truncate(f"{PROFILES}/{name}/{item}", keep_prof)
-            h.attrs("parameters", {"restarted_at_steps": np.append(restarts, step),
-                                   "ranks_after_restart": self.strips.size})
+            if keep_snap and GRAINS + "/position/value" in f:
+                f[GRAINS + "/position/value"][keep_snap - 1]  # the frame it continues after must read
+            self._profile_series = list(f[PROFILES].keys()) if PROFILES in f else []
+            self._restarts = np.asarray(par.get("restarted_at_steps", np.zeros(0, np.int64)), np.int64)
+        self._keep_snap, self._keep_prof = keep_snap, keep_prof
         self.frames = [(int(s), float(t)) for s, t in zip(snap[:keep_snap], times[:keep_snap])]
 
     # ---- snapshots
@@ -152,6 +177,11 @@ class Output:
         rows, offset = id_blocks(self.strips, table_of(fields, SNAPSHOT_FIELDS), self.n_grains)
         cols = columns_of(rows, SNAPSHOT_FIELDS)
         first = not self.frames
+        xmf = None
+        if self.rank == 0:
+            from .xdmf import xdmf_text
+            xmf = xdmf_text(self.path.name, self.frames + [(int(step), float(t))], self.n_grains)
+        self.file.check_space(rows.nbytes + (len(xmf) + HEADER_BYTES if self.rank == 0 else 0))
         with self.file.open("a") as h:
             h.set_block(offset, len(rows), self.n_grains)
             base = f"{GRAINS}/position"
@@ -170,7 +200,7 @@ class Output:
         self.frames.append((int(step), float(t)))
         if self.rank == 0:
             from .xdmf import write_xdmf
-            write_xdmf(self.path, self.frames, self.n_grains)
+            write_xdmf(self.path, self.frames, self.n_grains, text=xmf)
         self.seconds += time.perf_counter() - t0
 
     # ---- time series of small arrays that rank 0 holds (profiles)
@@ -180,6 +210,9 @@ class Output:
         """Append one frame to group/<name>/{step,time,value} for each name of `shapes`;
         `values` holds the arrays on rank 0 (None elsewhere). step/time are shared links."""
         names = list(shapes)
+        size = sum(np.asarray(v).nbytes for v in values.values()) if values is not None else 0
+        self.file.check_space(size + sum(np.asarray(v).nbytes for v in (static or {}).values()) +
+                              (HEADER_BYTES if self.rank == 0 else 0))
         with self.file.open("a") as h:
             first = not h.exists(f"{group}/{names[0]}/step")
             h.append_global(f"{group}/{names[0]}/step", step, (), np.int64)
@@ -202,8 +235,10 @@ class Output:
     def observable(self, name: str, data: dict | None, attrs: dict | None = None):
         """Collective: rank 0 writes `data` (others pass None) with serial h5py, after all
         collective opens have closed; every rank returns once the file is whole again."""
+        size = sum(np.asarray(v).nbytes for v in data.values()) if self.rank == 0 and data is not None else 0
+        self.file.check_space(size + HEADER_BYTES if self.rank == 0 else 0)
         if self.rank == 0 and data is not None:
-            with h5py.File(self.path, "a") as f:
+            with writing(self.path), h5py.File(self.path, "a") as f:
                 obs = f.require_group("observables")
                 if name in obs:
                     del obs[name]

@@ -51,11 +51,19 @@ def xdmf_text(h5name: str, frames: list[tuple[int, float]], n: int) -> str:
     return "\n".join(out)
 
 
-def write_xdmf(h5_path: Path, frames: list[tuple[int, float]], n: int) -> Path:
-    """Write NAME.xmf next to NAME.h5 (rank 0; replaced atomically, so it is never half written)."""
+def write_xdmf(h5_path: Path, frames: list[tuple[int, float]], n: int, text: str | None = None) -> Path:
+    """Write NAME.xmf next to NAME.h5 (rank 0; replaced atomically, so it is never half
+    written); `text`: its xdmf_text, if already made. A failed write (full disk) raises
+    collective.WriteFailed naming the file, and leaves the previous NAME.xmf."""
+    from .collective import writing
     h5_path = Path(h5_path)
     xmf = h5_path.with_suffix(".xmf")
     tmp = xmf.with_name(xmf.name + ".tmp")
-    tmp.write_text(xdmf_text(h5_path.name, frames, n))
-    os.replace(tmp, xmf)
+    with writing(xmf):
+        try:
+            tmp.write_text(xdmf_text(h5_path.name, frames, n) if text is None else text)
+        except OSError:
+            tmp.unlink(missing_ok=True)  # (frees what the partial copy took)
+            raise
+        os.replace(tmp, xmf)
     return xmf
