@@ -20,6 +20,10 @@ from pathlib import Path
 from types import SimpleNamespace
 
 DEFAULT_SCENE = "demo"
+# an output (snapshot, checkpoint) that takes longer than this has stalled (a rank's write
+# failed inside a collective HDF5 call, where the ranks then wait for ever): the watchdog
+# ends the run (io/collective.py)
+STALL_SECONDS = 600.0
 
 
 def _parser(studies: bool = False) -> argparse.ArgumentParser:
@@ -61,7 +65,7 @@ def prepare_run(args, comm) -> SimpleNamespace:
     locked (io/lock.py) before anything is written; `release_run` unlocks it."""
     from . import scene as scn
     from .io.checkpoint import CheckpointError, check_state, read_checkpoint
-    from .io.collective import free_bytes
+    from .io.collective import Disk
     from .io.lock import claim_output
     from .parallel.consensus import on_root
     from .simulation import Simulation
@@ -98,23 +102,23 @@ def prepare_run(args, comm) -> SimpleNamespace:
     try:
         if note:
             sim.log(note)
-        return _assemble(sim, s, ckpt, path, lock, getattr(args, "space", None) or free_bytes)
+        return _assemble(sim, s, ckpt, path, lock, getattr(args, "disk", None) or Disk(stall=STALL_SECONDS))
     except BaseException:
         if lock is not None:
             lock.release()
         raise
 
 
-def _assemble(sim, s, ckpt, path, lock, space) -> SimpleNamespace:
-    """prepare_run's recorders, once the output is claimed. space: folder -> free bytes
-    (io/collective.py; a test's may overstate it)."""
+def _assemble(sim, s, ckpt, path, lock, disk) -> SimpleNamespace:
+    """prepare_run's recorders, once the output is claimed. disk: free space and stall
+    watchdog of the outputs (io/collective.Disk; a test's may overstate the space)."""
     from .io.checkpoint import Checkpoints
     from .io.h5md import Output, Snapshots
     if ckpt is not None:
         sim.restore(ckpt)
         if "energy" in ckpt.recorders:  # the energy ledger's books continue (else they restart here)
             sim.ledger.restore(ckpt.recorders["energy"])
-    output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step, space=space)
+    output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step, disk=disk)
     snapshots = Snapshots(output, s["output.snapshot_every"])
     sim.add_recorder(snapshots)
     impact = None
@@ -310,7 +314,11 @@ def main(argv=None) -> int:
         except (OSError, KeyError, ValueError) as e:
             print(f"pdcdem plot: error: {e}", file=sys.stderr, flush=True)
             return 2
+    return run_cli(args)
 
+
+def run_cli(args) -> int:
+    """`run`, with every error turned into a message and an exit code (on every rank)."""
     _catch_term(True)
     from mpi4py import MPI
     from .io.checkpoint import CheckpointError

@@ -371,7 +371,7 @@ APPLIES = {
 
 
 def unused_keys(table: dict, scene: Scene) -> list[str]:
-    """Warnings for the keys `table` sets that this scene does not use."""
+    """Warnings for the keys `table` sets that `scene` does not use."""
     notes = []
     for section, sub in table.items():
         for name in sub if isinstance(sub, dict) else ():
@@ -419,14 +419,22 @@ def load(name_or_path: str, overrides: list[str] = ()) -> Scene:
     if not table:
         notes.append(f"{source} sets no keys: every key takes its default (`python -m pdcdem scenes --keys` lists "
                      "them)")
+    else:  # the file's keys, against the file's own settings (a --set scene.method=dem is no mistake in it)
+        try:
+            notes += unused_keys(table, from_dict(table, source))
+        except SceneError:
+            pass  # refused below, with the overrides applied
+    changed: dict = {}
     for item in overrides:
         key, value = parse_override(item)
         section, name = key.split(".")
         if not isinstance(table.get(section, {}), dict):
             raise SceneError(f"{source}: [{section}] must be a table of keys")
         table.setdefault(section, {})[name] = value
+        changed.setdefault(section, {})[name] = value
     scene = from_dict(table, source)
-    return Scene(scene._values, source, notes + unused_keys(table, scene))
+    return Scene(scene._values, source, notes + [n.replace(f"{source}: ", f"--set ", 1) for n in
+                                                 unused_keys(changed, scene)])
 
 
 def step_count(scene: Scene, dt: float) -> int:

@@ -38,7 +38,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .collective import H5Set, free_bytes, id_blocks, writing
+from .collective import DISK, H5Set, id_blocks, writing
 
 FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 2
 # checkpoint field -> (Grains attribute, per-grain shape, dtype)
@@ -64,10 +64,10 @@ def checkpoint_path(h5_path: Path) -> Path:
     return h5_path.with_name(h5_path.stem + ".checkpoint.h5")
 
 
-def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file: str, space=free_bytes):
+def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file: str, disk=DISK):
     """Collective. `recorders`: name -> {key: scalar or array}. Scalars become attributes and
     must be equal on every rank; arrays must have the same shape on every rank, and rank 0's
-    values are stored. space: folder -> free bytes (collective.H5Set.check_space)."""
+    values are stored. disk: free space and watchdog (collective.Disk)."""
     path = Path(path)
     g, strips = sim.grains, sim.strips
     k_max = int(strips.max([float(g.h_n.max()) if len(g) else 0.0])[0])
@@ -82,7 +82,7 @@ def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file:
     parts = path.with_name(path.stem + ".parts")
     step_parts = parts / f"s{sim.step_count:010d}"
     tmp = path.with_name(path.name + ".tmp")
-    hset = H5Set(tmp, strips, kind, sim.comm, parts=step_parts, space=space, checksum=True)
+    hset = H5Set(tmp, strips, kind, sim.comm, parts=step_parts, disk=disk, checksum=True)
     extra = sum(np.asarray(v).nbytes for state in recorders.values() for v in state.values())
     hset.check_space(rows.nbytes + (extra + len(sim.scene.to_toml()) + 64 * 1024 if strips.rank == 0 else 0))
     hset.clear()
@@ -322,6 +322,6 @@ class Checkpoints:
         import time
         t0 = time.perf_counter()
         states = {r.checkpoint_name: r.checkpoint_state() for r in sim.recorders if hasattr(r, "checkpoint_name")}
-        write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name, self.output.space)
+        write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name, self.output.disk)
         self.last_step = sim.step_count
         self.seconds += time.perf_counter() - t0

@@ -26,7 +26,11 @@ every output first asks `H5Set.check_space` (collective): rank 0 compares the fo
 space with the output's size plus a margin and all ranks refuse it together (`NoSpace`)
 before anything is written. A write that fails all the same (a quota, another program
 filling the disk) raises `WriteFailed` on its rank alone; the command line then prints it and
-ends every rank (MPI_Abort), as it does for any failure of one rank.
+ends every rank (MPI_Abort), as it does for any failure of one rank. With the mpio driver the
+failing call may not return at all (HDF5 1.10 leaves the ranks waiting on each other in its
+metadata flush, where no Python code runs): for that, `Disk.stall` arms a watchdog
+(faulthandler's, a C thread) around each open file, which prints where every thread was and
+ends the process when an output takes longer; the launcher then ends the other ranks.
 """
 from __future__ import annotations
 
@@ -34,7 +38,9 @@ import contextlib
 import errno
 import os
 import shutil
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import h5py
 import numpy as np
@@ -66,6 +72,54 @@ def free_bytes(folder: Path) -> int:
     while not folder.exists() and folder != folder.parent:
         folder = folder.parent
     return shutil.disk_usage(folder).free
+
+
+@dataclass(frozen=True)
+class Disk:
+    """How outputs treat the disk. free: folder -> bytes a new file may take there, asked
+    before each output (a test gives one that overstates it, so that the writes themselves
+    reach a full disk); stall: seconds an open output may take before the watchdog ends the
+    process (None: no watchdog)."""
+    free: Callable[[Path], float] = free_bytes
+    stall: float | None = None
+
+
+DISK = Disk()
+
+
+@contextlib.contextmanager
+def watchdog(seconds: float | None, path: Path):
+    """End the process if the block takes longer than `seconds`: a rank stuck in a collective
+    HDF5 call never returns to Python. A timer thread says so and ends it (exit 2) where the
+    stuck call lets go of the interpreter; faulthandler's C thread, which needs nothing of
+    it, ends it a little later in any case (exit 1, every thread's traceback on stderr)."""
+    if seconds is None:
+        yield
+        return
+    import faulthandler
+    import sys
+    import threading
+
+    def stalled():
+        try:
+            full = free_bytes(path.parent) < SPACE_MARGIN
+        except OSError:
+            full = False
+        what = f"no space left on device writing {path}" if full else f"writing {path} has failed"
+        print(f"pdcdem: error: {what}: the output has stalled for {seconds:g} s (a write failed inside a collective "
+              "HDF5 call, and the ranks wait on each other there): ending the run on every rank; the last complete "
+              "checkpoint is kept", file=sys.__stderr__, flush=True)
+        os._exit(2)
+
+    timer = threading.Timer(seconds, stalled)
+    timer.daemon = True
+    timer.start()
+    faulthandler.dump_traceback_later(seconds + 30.0, exit=True, file=sys.__stderr__)
+    try:
+        yield
+    finally:
+        faulthandler.cancel_dump_traceback_later()
+        timer.cancel()
 
 
 def describe_failure(path: Path, e: BaseException) -> str:
@@ -122,13 +176,12 @@ class H5Set:
     """One HDF5 file written by all ranks, opened and closed per output so that a crash
     leaves the file as it was after the last output."""
 
-    def __init__(self, path: Path, strips, kind: str, comm, parts: Path | None = None, space=free_bytes,
+    def __init__(self, path: Path, strips, kind: str, comm, parts: Path | None = None, disk: Disk = DISK,
                  checksum: bool = False):
-        """space: folder -> free bytes (a test gives one that overstates it, to make a write
-        reach a full disk); checksum: tables (put_rows, put_global) carry HDF5's Fletcher-32
-        checksum, so a changed byte fails the read instead of being read."""
+        """disk: free space and watchdog (`Disk`); checksum: tables (put_rows, put_global)
+        carry HDF5's Fletcher-32 checksum, so a changed byte fails the read instead of being read."""
         self.path, self.strips, self.kind, self.comm = Path(path), strips, kind, comm
-        self.space, self.checksum = space, checksum
+        self.disk, self.checksum = disk, checksum
         self.rank = strips.rank
         # virtual: part files in a folder next to the main file, named relative to it
         self.parts = Path(parts) if parts else self.path.with_name(self.path.name + ".parts")
@@ -154,7 +207,7 @@ class H5Set:
     def check_space(self, nbytes: float, what: Path | None = None):
         """Collective, before an output of about `nbytes` (this rank's share): NoSpace on
         every rank if the folder has less free space than all shares plus the margin."""
-        free = float(self.space(self.path.parent)) if self.rank == 0 else 0.0
+        free = float(self.disk.free(self.path.parent)) if self.rank == 0 else 0.0
         free, need = self.strips.sum([free, float(nbytes)])  # (only rank 0 adds the free space)
         margin = SPACE_MARGIN + SPACE_FRACTION * need
         if free < need + margin:
@@ -165,14 +218,14 @@ class H5Set:
     @contextlib.contextmanager
     def open(self, mode: str = "a"):
         if self.kind == "mpio":
-            with writing(self.path):
+            with watchdog(self.disk.stall, self.path), writing(self.path):
                 f = h5py.File(self.path, mode, driver="mpio", comm=self.comm)
                 try:
                     yield Handle(self, f, None)
                 finally:
                     f.close()
             return
-        with writing(self.path):
+        with watchdog(self.disk.stall, self.path), writing(self.path):
             main = h5py.File(self.path, mode) if self.rank == 0 else None
             part = None
             try:

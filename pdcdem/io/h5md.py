@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .collective import ENV, H5Set, free_bytes, has_mpio, id_blocks, writer_kind, writing
+from .collective import DISK, ENV, Disk, H5Set, has_mpio, id_blocks, writer_kind, writing
 
 # H5MD element -> (Grains attribute, per-grain shape, dtype, unit)
 SNAPSHOT_FIELDS = {
@@ -76,14 +76,14 @@ class Output:
     """One run's file. Every method is collective: all ranks call it at the same step."""
 
     def __init__(self, path: Path, strips, comm, n_grains: int, parameters: dict, box=None,
-                 writer: str | None = None, resume_step: int | None = None, log=None, space=free_bytes):
-        """space: folder -> free bytes, asked before each output (collective.H5Set)."""
+                 writer: str | None = None, resume_step: int | None = None, log=None, disk: Disk = DISK):
+        """disk: free space asked before each output, and the stall watchdog (collective.Disk)."""
         self.path = Path(path)
         self.strips, self.rank = strips, strips.rank
         self.n_grains = int(n_grains)
         self.kind = writer_kind(writer)
-        self.space = space
-        self.file = H5Set(self.path, strips, self.kind, comm, space=space)
+        self.disk = disk
+        self.file = H5Set(self.path, strips, self.kind, comm, disk=disk)
         self.frames: list[tuple[int, float]] = []  # (step, time) of the snapshots, on every rank
         self.seconds = 0.0  # wall time spent writing snapshots
         self.log = log or (lambda text: None)
@@ -98,11 +98,11 @@ class Output:
 
     @classmethod
     def of(cls, sim, path: Path, writer: str | None = None, resume_step: int | None = None,
-           space=free_bytes) -> "Output":
+           disk: Disk = DISK) -> "Output":
         kind = writer_kind(writer)
         n = int(sim.strips.sum([len(sim.grains)])[0])
         return cls(path, sim.strips, sim.comm, n, run_parameters(sim, kind), sim.box, kind, resume_step, sim.log,
-                   space)
+                   disk)
 
     def _create(self, parameters: dict, box):
         self.file.check_space(HEADER_BYTES + sum(len(str(v)) for v in parameters.values()) if self.rank == 0 else 0)
