@@ -65,7 +65,8 @@ class Run:
         args = [python, "-m", "pdcdem", "run", self.scene]
         for key, value in self.overrides.items():
             args += ["--set", f"{key}={_toml(value)}"]
-        args += ["--restart", str(restart)] if restart else ["-o", str(out_dir)]
+        # a study's run replaces its own earlier results (the command line refuses that unasked)
+        args += ["--restart", str(restart)] if restart else ["-o", str(out_dir), "--overwrite"]
         if self.ranks > 1:
             args = ["mpiexec", "-n", str(self.ranks)] + args
         return args
