@@ -84,7 +84,7 @@ def _worker(sizes, frames, writers, folder, json_path):
         for writer in writers:
             path = Path(folder) / f"bench_{n}_{writer}.h5"
             out = Output(path, strips, comm, n, {"scene_name": "snapshot benchmark"}, box, writer)
-            sim = SimpleNamespace(grains=g, strips=strips, comm=comm, step_count=0, t=0.0, dt=1e-4,
+            sim = SimpleNamespace(grains=g, strips=strips, comm=comm, step_count=0, t=0.0, dt=1e-4, build_step=0,
                                   scene=SimpleNamespace(to_toml=lambda: "[scene]\nname = \"bench\"\n"))
             snap, ckpt = [], []
             for frame in range(frames):
