@@ -173,15 +173,18 @@ def finish_run(run):
 # before MPI and the run are set up: a signal that comes while the run is being built stops it
 # after one step. A second SIGINT ends the run at once (KeyboardInterrupt; under MPI every rank
 # is ended with it, none left waiting), keeping the last checkpoint.
-_TERM = SimpleNamespace(seen=None, sim=None, previous={})
+_TERM = SimpleNamespace(seen=None, at=0.0, sim=None, previous={})
 
 
 def _on_signal(signum, frame):
     import signal
     name = signal.Signals(signum).name
-    if signum == signal.SIGINT and _TERM.seen is not None:
+    # a second Ctrl-C forces the end; one that follows within a second is the same Ctrl-C
+    # delivered twice (by the terminal and again by a launcher that forwards it)
+    if signum == signal.SIGINT and _TERM.seen is not None and time.monotonic() - _TERM.at > 1.0:
         raise KeyboardInterrupt
-    _TERM.seen = _TERM.seen or name
+    if _TERM.seen is None:
+        _TERM.seen, _TERM.at = name, time.monotonic()
     if _TERM.sim is not None:
         _TERM.sim.request_stop()
 

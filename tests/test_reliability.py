@@ -377,3 +377,29 @@ def test_warnings_are_printed_when_the_run_starts(tmp_path, capsys):
                  "domain.shear_rate=2.0", "-o", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "warning: --set 'domain.shear_rate' is set but not used by this scene" in out
+
+
+def test_a_second_ctrl_c_forces_the_end_but_a_doubled_one_does_not():
+    """The first SIGINT asks for the collective stop; the same Ctrl-C delivered twice (terminal
+    and launcher) within a second is one; a later one raises KeyboardInterrupt, which the
+    command line turns into an end of every rank (exit 130)."""
+    from pdcdem import __main__ as cli
+
+    class Sim:
+        asked = 0
+
+        def request_stop(self):
+            self.asked += 1
+
+    sim = Sim()
+    cli._TERM.seen, cli._TERM.sim = None, sim
+    try:
+        cli._on_signal(signal.SIGINT, None)
+        cli._on_signal(signal.SIGINT, None)  # the same Ctrl-C, forwarded
+        assert cli._TERM.seen == "SIGINT" and sim.asked == 2
+        cli._TERM.at -= 1.5
+        with pytest.raises(KeyboardInterrupt):
+            cli._on_signal(signal.SIGINT, None)
+        cli._on_signal(signal.SIGTERM, None)  # a SIGTERM never forces
+    finally:
+        cli._TERM.seen, cli._TERM.sim = None, None

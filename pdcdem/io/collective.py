@@ -28,9 +28,9 @@ before anything is written. A write that fails all the same (a quota, another pr
 filling the disk) raises `WriteFailed` on its rank alone; the command line then prints it and
 ends every rank (MPI_Abort), as it does for any failure of one rank. With the mpio driver the
 failing call may not return at all (HDF5 1.10 leaves the ranks waiting on each other in its
-metadata flush, where no Python code runs): for that, `Disk.stall` arms a watchdog
-(faulthandler's, a C thread) around each open file, which prints where every thread was and
-ends the process when an output takes longer; the launcher then ends the other ranks.
+metadata flush): for that, `Disk.stall` arms a watchdog around each open file (`watchdog`: a
+timer thread, and faulthandler's C thread as a backstop), which names the file and ends the
+process when an output takes longer; the launcher then ends the other ranks.
 """
 from __future__ import annotations
 
@@ -52,6 +52,8 @@ ENV = "PDCDEM_HDF5_WRITER"  # auto | mpio | virtual
 # free space an output leaves untouched besides its own bytes: HDF5's bookkeeping (object
 # headers, chunk indexes, the metadata flushed at close) and the file system's blocks
 SPACE_MARGIN = 256 * 1024
+# the slowest write rate (bytes/s) the stall watchdog allows an output beyond Disk.stall
+STALL_RATE = 1e6
 # chunk size of a checksummed table (the checksum is per chunk)
 CHECKSUM_CHUNK_BYTES = 1 << 20
 SPACE_FRACTION = 0.1
@@ -210,22 +212,30 @@ class H5Set:
         free = float(self.disk.free(self.path.parent)) if self.rank == 0 else 0.0
         free, need = self.strips.sum([free, float(nbytes)])  # (only rank 0 adds the free space)
         margin = SPACE_MARGIN + SPACE_FRACTION * need
+        self._need = need  # for the watchdog of the next open
         if free < need + margin:
             raise NoSpace(f"no space left on device writing {what or self.path}: {free / 1e6:.3g} MB free in "
                           f"{self.path.parent}, the output needs about {(need + margin) / 1e6:.3g} MB; nothing of "
                           "it was written, and the files written before are intact")
 
+    def _stall(self) -> float | None:
+        """The watchdog's time for the next open: Disk.stall, plus 1 s per MB it writes (a slow
+        disk is not a stalled one)."""
+        if self.disk.stall is None:
+            return None
+        return self.disk.stall + getattr(self, "_need", 0.0) / STALL_RATE
+
     @contextlib.contextmanager
     def open(self, mode: str = "a"):
         if self.kind == "mpio":
-            with watchdog(self.disk.stall, self.path), writing(self.path):
+            with watchdog(self._stall(), self.path), writing(self.path):
                 f = h5py.File(self.path, mode, driver="mpio", comm=self.comm)
                 try:
                     yield Handle(self, f, None)
                 finally:
                     f.close()
             return
-        with watchdog(self.disk.stall, self.path), writing(self.path):
+        with watchdog(self._stall(), self.path), writing(self.path):
             main = h5py.File(self.path, mode) if self.rank == 0 else None
             part = None
             try:
