@@ -339,29 +339,34 @@ def run_cli(args) -> int:
     except (SceneError, DecompositionError, CheckpointError, OutputError, LockError, NoSpace) as e:
         # every rank reads the same scene (and checkpoint), and takes rank 0's verdict on the
         # output folder and its free space, so every rank refuses the same way: no hang
-        print(f"{prefix}: error: {e}", file=sys.stderr, flush=True)
+        _say(f"{prefix}: error: {e}")
         return 2
     except SimulationError as e:  # raised on all ranks together by the collective guard
-        print(f"{prefix}: stopped: {e}", file=sys.stderr, flush=True)
+        _say(f"{prefix}: stopped: {e}")
         return 3
     except WriteFailed as e:
         # a write failed on this rank: the others may wait in a collective HDF5 call for ever,
         # and HDF5's state is undefined after a failed flush (its exit handlers would write
         # again and crash), so end every rank now; the checkpoint before this one is intact
-        print(f"{prefix}: error: {e}; the run is ended on every rank, the last complete checkpoint is kept",
-              file=sys.stderr, flush=True)
+        _say(f"{prefix}: error: {e}; the run is ended on every rank, the last complete checkpoint is kept")
         _end_now(comm, 2)
     except KeyboardInterrupt:  # a second Ctrl-C: no final checkpoint, no rank left behind
-        print(f"{prefix}: interrupted twice: ended at once, the last checkpoint is kept", file=sys.stderr, flush=True)
+        _say(f"{prefix}: interrupted twice: ended at once, the last checkpoint is kept")
         if comm.Get_size() > 1:
             _end_now(comm, 130)
         return 130
     except Exception:
         # a failure on one rank only: say where, then end all ranks instead of hanging them
-        print(f"{prefix}: unexpected failure:\n{traceback.format_exc()}", file=sys.stderr, flush=True)
+        _say(f"{prefix}: unexpected failure:\n{traceback.format_exc()}")
         if comm.Get_size() > 1:
             _end_now(comm, 1)
         return 1
+
+
+def _say(text: str):
+    """One line to stderr in one write: under MPI the ranks' lines then never run together."""
+    sys.stderr.write(text + "\n")
+    sys.stderr.flush()
 
 
 def _end_now(comm, code: int):

@@ -108,9 +108,10 @@ def watchdog(seconds: float | None, path: Path):
         except OSError:
             full = False
         what = f"no space left on device writing {path}" if full else f"writing {path} has failed"
-        print(f"pdcdem: error: {what}: the output has stalled for {seconds:g} s (a write failed inside a collective "
-              "HDF5 call, and the ranks wait on each other there): ending the run on every rank; the last complete "
-              "checkpoint is kept", file=sys.__stderr__, flush=True)
+        sys.__stderr__.write(f"pdcdem: error: {what}: the output has stalled for {seconds:g} s (a write failed "
+                             "inside a collective HDF5 call, and the ranks wait on each other there): ending the run "
+                             "on every rank; the last complete checkpoint is kept\n")  # (one write: lines stay whole)
+        sys.__stderr__.flush()
         os._exit(2)
 
     timer = threading.Timer(seconds, stalled)
