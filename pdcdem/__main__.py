@@ -238,8 +238,8 @@ def cmd_run(args, comm) -> int:
     except NoSpace as e:  # refused on every rank before writing: say how to continue
         ck = run.checkpoints if run is not None else None
         if ck is not None and ck.last_step is not None:
-            e.args = (f"{e}; the last checkpoint (step {ck.last_step}) is intact: free some space, then continue "
-                      f"with: {_continue_command(args, ck.path)}",)
+            e.args = (f"{e}; to continue from the last checkpoint (step {ck.last_step}), free some space and run: "
+                      f"{_continue_command(args, ck.path)}",)
         raise
     finally:
         signal_seen = _TERM.seen

@@ -88,7 +88,7 @@ def test_full_disk_on_two_ranks_stops_every_rank_with_a_message(small_disk):
     for rank in (0, 1):
         line = next((x for x in err.splitlines() if x.startswith(f"pdcdem (rank {rank}/2): error:")), err)
         assert "no space left on device writing " + str(small_disk / "run") in line
-        assert "continue with: python -m pdcdem run shear_cell --set scene.method=dem" in line
+        assert "free some space and run: python -m pdcdem run shear_cell --set scene.method=dem" in line
     assert "Traceback" not in err
     assert_earlier_files_intact(small_disk / "run")
 

@@ -217,7 +217,7 @@ class H5Set:
         if free < need + margin:
             raise NoSpace(f"no space left on device writing {what or self.path}: {free / 1e6:.3g} MB free in "
                           f"{self.path.parent}, the output needs about {(need + margin) / 1e6:.3g} MB; nothing of "
-                          "it was written, and the files written before are intact")
+                          "it was written, the files before it are intact")
 
     def _stall(self) -> float | None:
         """The watchdog's time for the next open: Disk.stall, plus 1 s per MB it writes (a slow
