@@ -33,7 +33,7 @@ from .physics.bundles import ST_CONTACTS, STATS_SIZE
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .recorders.energy import EnergyLedger
-from .scene import Scene, SceneError
+from .scene import Scene, SceneError, step_count
 from .state import Grains
 from .timestep import contact_time  # noqa: F401  (re-exported: a scene's t_c)
 
@@ -132,7 +132,7 @@ class Simulation:
                                                                    inertia, radius, dt_safety)
         self.step_count = 0
         self.t = 0.0
-        self.n_steps = int(math.ceil(scene["time.t_end"] / self.dt - 1e-9))
+        self.n_steps = step_count(scene, self.dt)  # (SceneError if too many to count)
 
         self.box = self._box(pos)
         r_max = float(radius.max())
