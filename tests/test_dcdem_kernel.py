@@ -339,6 +339,45 @@ def test_coulomb_cap_is_per_partner_and_history_is_per_point_and_partner(reset):
     assert springs[1][:2] == (1, 0.0) and springs[n_p - 1][:2] == (1, 0.0)  # gid 7's springs not read
 
 
+@pytest.mark.parametrize("n_p", [30, 90])
+def test_moving_pairs_with_friction_and_old_springs_match_the_brute_force(n_p):
+    """Random pairs of unequal grains in relative motion and spin, with damping (e_n = 0.6),
+    friction and last step's springs on some points (others to be created, one of another
+    partner): force, moment R_A F_t, and every new spring's (partner, point, xi, weight) as
+    the brute force gives them; both sticking and sliding springs occur."""
+    rng = np.random.default_rng(40 + n_p)
+    law = law_of(e_n=0.6, mu=0.3, k_t=0.7 * K_N, ct_ratio=0.8)
+    dt, slid, stuck = 2e-5, 0, 0
+    for case in range(6):
+        pos, radius, angle = random_pair(rng, n_p, overlap_ds=(0.1, 0.6))
+        vel, spin, mass = rng.normal(0, 0.5, (2, 2)), rng.normal(0, 5, 2), rng.uniform(1, 3, 2)
+        # springs from last step: every other point of A in contact, some beyond their cap, and one for gid 7
+        first = brute_pair(0, 1, pos, radius, angle, vel, spin, mass, n_p, law, dt=dt)[2]
+        overlap = radius.sum() - np.linalg.norm(pos[1] - pos[0])
+        cap = law.mu * K_N * overlap / law.k_t  # about the cap of the deepest point, as a stretch
+        xi_old = {i: rng.uniform(-1.5, 1.5) * cap for i in list(first)[::2]}
+        old = history.empty(2, 32)
+        for i, xi in xi_old.items():
+            history.store(History(*old), 0, 1, i, xi, 1.0)
+        history.store(History(*old), 0, 7, list(first)[-1], 1.0, 1.0)
+        sums, new = run_pair(pos, radius, n_p, angle=angle, vel=vel, spin=spin, mass=mass, law=law, old=old, dt=dt)
+        for a, b, xis in ((0, 1, xi_old), (1, 0, {})):
+            f, mo, points = brute_pair(a, b, pos, radius, angle, vel, spin, mass, n_p, law, dt=dt, xi_old=xis)
+            scale = np.linalg.norm(f)
+            assert sums.force[a] == pytest.approx(f, rel=1e-9, abs=1e-9 * scale)
+            assert sums.torque[a] == pytest.approx(mo, rel=1e-9, abs=1e-9 * scale * radius[a])
+            w = sum(p[0] for p in points.values())
+            springs = slots_of(new, a)
+            assert sorted(springs) == sorted(points)
+            for i, (al_i, _, xi_i) in points.items():
+                assert springs[i] == pytest.approx((b, xi_i, al_i / w), rel=1e-9, abs=1e-15)
+                fn_i = -sums.point_force[a, i] @ chord_normals(surface_points(pos[a], radius[a], angle[a], n_p))[i]
+                at_cap = abs(abs(xi_i) * law.k_t - law.mu * fn_i) < 1e-9 * law.mu * fn_i
+                slid += at_cap
+                stuck += not at_cap
+    assert slid >= 3 and stuck >= 3
+
+
 # ---------------------------------------------------------------- 3. partner search
 
 def test_partner_window_against_brute_force():
