@@ -383,8 +383,8 @@ def test_moving_pairs_with_friction_and_old_springs_match_the_brute_force(n_p):
 def test_partner_window_against_brute_force():
     """For random pairs (Np 7..400, radii 0.2..2, gaps and overlaps, both candidate radii)
     and every point i of A: the window search gives the points of B within the reach of
-    r_A^i in index order from the window's start, and where it declines (-1) the per-point
-    arc gives the same set."""
+    r_A^i in index order from the window's start, with two points to spare at each end, and
+    where it declines (-1) the per-point arc gives the same set."""
     out = np.empty(400, np.int64)
     windows = found = declined = 0
     for seed in range(300):
@@ -412,6 +412,10 @@ def test_partner_window_against_brute_force():
                 expected = sorted(brute, key=lambda j: (j - lo) % n_p)
                 assert out[:m].tolist() == expected, (seed, i)
                 found += m > 0
+                # a partner lies strictly inside the arc whose outward-rounded ends the window
+                # widens by one point each side for round-off: two points to spare at each end
+                if m:
+                    assert (expected[0] - lo) % n_p >= 2 and (hi - lo) - (expected[-1] - lo) % n_p >= 2, (seed, i)
             else:
                 declined += 1
                 m = partners_on_arc(points, rix, riy, 1, pos[1, 0], pos[1, 1], r[1], angle[1], reach, out)
