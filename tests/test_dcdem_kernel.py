@@ -16,8 +16,8 @@ with (chord normals of equi-spaced points are radial) the own, partner and symme
     own:      e_o = delta - R (1 - c),   e_s = R (1 - c) + delta c
     partner:  e_o = R (1 - c) + delta c, e_s = delta - R (1 - c)
     symmetric e_o = e_s = delta (1 + c) / 2.
-The mirror pairs A(+-1) - B(Np/2 -+ 1) have dx = (delta - 2 R (1 - c)) c < 0 and every other
-pair is beyond ds.
+The mirror pairs A(+-1) - B(Np/2 -+ 1) have dx = (delta - 2 R (1 - c)) c < 0 in all three, and
+every other pair is beyond ds or has dx < 0.
 """
 import math
 import sys
@@ -522,13 +522,15 @@ def kinetic_gain(rec):
 
 
 def test_limit_frictionless_dcdem_gains_energy_in_an_oblique_impact():
-    """Documented limit, pinned: the DCDEM pair force is not the gradient of an energy (it is
-    an alpha-weighted mean of point-pair springs whose partners change as the surfaces slide
-    past each other, and F_AB need not equal -F_BA's line of action), so an elastic (e_n = 1)
-    frictionless oblique impact does work on the grains: at Np = 150 they leave with 0.92% more
-    kinetic energy than they came with, and a tangential velocity change although mu = 0. It
-    is not the time step (the same gain at 4x the steps per collision) and not the integrator
-    (DEM on the same impact conserves energy to 1e-5). A change that makes the force
+    """Documented limit, pinned: the DCDEM pair force is not the gradient of an energy. It is
+    an alpha-weighted mean of point-pair springs along the points' own chord normals, whose
+    partners and weights change as the surfaces slide past each other, so its work over a
+    contact depends on the path. An elastic (e_n = 1) frictionless oblique impact therefore does
+    work on the grains: at Np = 150 they leave with 0.92% more kinetic energy than they came
+    with, and with a tangential velocity change although mu = 0 (the pair force is not along
+    the line of centres). Equal grains here: F_AB = -F_BA, momentum is kept; the energy is not.
+    It is not the time step (the same gain at 4x the steps per collision) nor the integrator
+    (DEM on the same impact keeps the energy to 1e-5). A change that makes the force
     conservative fails this test by design: then pin the new value."""
     gains = {}
     for label, keys in {"dcdem": {}, "dcdem_fine_dt": {"time__steps_per_collision": 800.0},
@@ -539,6 +541,8 @@ def test_limit_frictionless_dcdem_gains_energy_in_an_oblique_impact():
     assert gain - 1 == pytest.approx(0.00915, abs=3e-4)
     assert summary["restitution"] == pytest.approx(1.00746, abs=3e-4)
     assert summary["tangential_velocity_change"] == pytest.approx(-0.00633, abs=3e-4)
+    assert summary["max_force_asymmetry"] < 1e-9 * summary["peak_normal_force"]
+    assert summary["momentum_error"] < 1e-12
     assert gains["dcdem_fine_dt"][0] == pytest.approx(gain, abs=2e-4)
     assert abs(gains["dem"][0] - 1) < 1e-5
 
