@@ -79,7 +79,7 @@ def prepare_run(args, comm) -> SimpleNamespace:
     else:
         path = (args.out or Path("out") / s["scene.name"]) / f"{s['scene.name']}.h5"
     output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step)
-    snapshots = Snapshots(output, s["output.snapshot_every"])
+    snapshots = Snapshots(output, s["output.snapshot_every"], contacts=s["output.contacts"])
     sim.add_recorder(snapshots)
     impact = None
     if s["output.profiles"]:
@@ -88,6 +88,12 @@ def prepare_run(args, comm) -> SimpleNamespace:
         if ckpt is not None and "profiles" in ckpt.recorders:
             profiles.restore(ckpt.recorders["profiles"])
         sim.add_recorder(profiles)
+    if s["output.stress"]:
+        from .recorders import Stress
+        stress = Stress(sim, output)
+        if ckpt is not None and "stress" in ckpt.recorders:
+            stress.restore(ckpt.recorders["stress"])
+        sim.add_recorder(stress)
     if s["output.impact"]:
         from .recorders import ImpactRecorder
         impact = ImpactRecorder(s["output.surface_force_time"])

@@ -14,13 +14,15 @@ import numpy as np
 
 from .contact import law_from_scene
 from .physics import history
-from .physics.bundles import STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
+from .physics.bundles import LOG_WIDTH, STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
 from .physics.ledger import accumulator
 from .state import resized
 
 MEASURES = ("paper", "partner", "symmetric")
 CANDIDATES = ("ds", "ds_plus_overlap")
 _NO_POINTS = (np.zeros((0, 1, 2)), np.zeros((0, 1)))
+_NO_LOG = (np.zeros((0, LOG_WIDTH)), np.zeros(1, np.int64))
+LOG_SPARE = 64  # contact-log rows beyond n_own x history slots (a full spring list still logs)
 
 
 class ContactForces:
@@ -50,6 +52,11 @@ class ContactForces:
             self.kernel = dem_forces
         self._packed_for = (None, None, None)  # (asm, lists, wall_near) the packs below are of
         self._spare_history = None
+        # the contact log (bundles.LOG_COLUMNS): kept at the steps a recorder with
+        # wants_contacts is due, and for the initial forces when the scene writes contacts
+        # (the first snapshot's); `log_step` the step whose contacts `log` holds
+        self.log_first = bool(scene["output.contacts"])
+        self.log, self.log_count, self.log_step = _NO_LOG[0], 0, None
 
     def margin(self, r_max: float) -> float:
         """How far beyond contact (R_A + R_B) two grains interact: DCDEM's candidate search
@@ -92,9 +99,10 @@ class ContactForces:
         if n_own:
             self._pack(sim)
             point_force, point_alpha = self._point_buffers(sim, n_own) if self.dcdem else _NO_POINTS
+            log = self._log_buffers(sim, n_own)
             sums = tuple(Sums(force=g.force, torque=g.torque, contact_points=sim.contact_points,
                               point_force=point_force, point_alpha=point_alpha, wall_force=sim.wall_force,
-                              stats=stats, energy=energy))
+                              stats=stats, energy=energy, contact_log=log[0], contact_count=log[1]))
             old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)  # History's order
             if self.dcdem:
                 sim.point_force, sim.point_alpha = point_force, point_alpha
@@ -107,6 +115,10 @@ class ContactForces:
                 # the energy of the springs of contacts that ended this step goes to the ledger in
                 # both the pair and the wall kernel (history.note_dropped)
                 self.kernel(self._rows, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
+            if len(log[0]):
+                self.log, self.log_count, self.log_step = log[0], int(log[1][0]), sim.step_count
+        elif self._wants_log(sim):  # no grains here: an empty log of this step
+            self.log, self.log_count, self.log_step = _NO_LOG[0], 0, sim.step_count
         old = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists
@@ -124,6 +136,29 @@ class ContactForces:
             spare = tuple(resized(a, n_own, fill) for a, fill in zip(spare, history.EMPTY_FILL))
         history.clear(spare[0])
         return spare
+
+    def _wants_log(self, sim) -> bool:
+        step = sim.step_count
+        if self.log_first and step == 0:
+            return True
+        for r in sim.recorders:
+            if getattr(r, "wants_contacts", False) and (r.next_step == step or (r.trigger.at_end and step == sim.n_steps)):
+                return True
+        return False
+
+    def _log_buffers(self, sim, n_own):
+        """The contact log for this step if a recorder reads it (else empty: the kernels then
+        skip it). Its rows: at most one per spring slot, plus a spare."""
+        if not self._wants_log(sim):
+            return _NO_LOG
+        return np.zeros((n_own * self.slots + LOG_SPARE, LOG_WIDTH)), np.zeros(1, np.int64)
+
+    def contact_log(self, sim):
+        """This rank's contact-log rows of the current step (bundles.LOG_COLUMNS), or None if
+        this step's contacts were not logged; raises if the log overflowed."""
+        if self.log_step != sim.step_count:
+            return None
+        return self.log[:min(self.log_count, len(self.log))], self.log_count > len(self.log)
 
     @staticmethod
     def _point_buffers(sim, n_own):

@@ -154,6 +154,12 @@ SCHEMA: tuple[Key, ...] = (
     Key("output", "profile_bins", int, 25, "-", "Number of y bins of the profiles.", _at_least(1)),
     Key("output", "profile_every", FLOAT, 0.01, "s", "Simulated time between profile samples.", _positive),
     Key("output", "profile_window", FLOAT, 1.0, "s", "Averaging window of a written profile.", _positive),
+    Key("output", "stress", bool, False, "-",
+        "Write the binned stress tensor (kinetic + contact), P, shear stress, mu_eff, shear rate, inertial number, "
+        "coordination, sliding fraction and fabric per y bin and for the cell, on the profiles' bins, samples and "
+        "windows (output.profile_*), and the walls' stresses at every sample (docs/output.md)."),
+    Key("output", "contacts", bool, False, "-",
+        "Write every contact (ids, point, F_n, F_t, force; DCDEM per surface point) with each snapshot."),
     Key("output", "impact", bool, False, "-",
         "Record impact diagnostics (pair force traces, surface forces, overlap, restitution)."),
     Key("output", "surface_force_time", FLOAT, 4e-3, "s", "impact: time at which the force along the contact surface is saved.",

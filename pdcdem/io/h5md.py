@@ -8,7 +8,11 @@ crash or a SIGTERM leaves a readable file.
                                 fields: id, position, velocity, angle, spin, radius; rows in
                                 global-id order, so the file does not depend on the ranks
 /observables/profiles/<q>/      step, time, value [frame][bin] (see analysis/profiles.py)
+/observables/stress/<q>/        step, time, value [frame][bin]... (analysis/stress.py)
+/observables/wall_stress/<q>/   step, time, value [frame][wall]
 /observables/<name>             impact traces and summaries (rank 0)
+/contacts/                      output.contacts: every contact at each snapshot, rows of all
+                                frames one after the other (frame_start, frame_count per frame)
 
 Next to it: NAME.xmf (ParaView), NAME.checkpoint.h5 (restart, io/checkpoint.py) and, with
 the virtual writer, NAME.h5.parts/ (the per-rank files its datasets point into).
@@ -37,6 +41,9 @@ SNAPSHOT_FIELDS = {
 }
 GRAINS = "particles/grains"
 PROFILES = "observables/profiles"
+CONTACTS = "contacts"
+STRESS = "observables/stress"
+WALL_STRESS = "observables/wall_stress"
 
 
 class OutputError(ValueError):
@@ -125,25 +132,41 @@ class Output:
             snap = f[f"{GRAINS}/position/step"][:] if f"{GRAINS}/position/step" in f else np.zeros(0, int)
             times = f[f"{GRAINS}/position/time"][:] if len(snap) else np.zeros(0)
             keep_snap = int(np.sum(snap <= step))
-            keep_prof = 0
-            if f"{PROFILES}/complete/value" in f:
-                p_step = f[f"{PROFILES}/complete/step"][:]
-                complete = f[f"{PROFILES}/complete/value"][:]
-                # a window cut short by the stop is continued by the restarted run
-                keep_prof = int(np.sum((p_step < step) | ((p_step == step) & (complete == 1))))
-            profile_series = list(f[PROFILES].keys()) if PROFILES in f else []
+            keep = {}  # windowed series: frames to keep
+            for group in (PROFILES, STRESS):
+                keep[group] = 0
+                if f"{group}/complete/value" in f:
+                    p_step = f[f"{group}/complete/step"][:]
+                    complete = f[f"{group}/complete/value"][:]
+                    # a window cut short by the stop is continued by the restarted run
+                    keep[group] = int(np.sum((p_step < step) | ((p_step == step) & (complete == 1))))
+            if WALL_STRESS in f:  # per-sample series: the samples up to the checkpoint's step
+                first = next(iter(f[WALL_STRESS].keys()))
+                keep[WALL_STRESS] = int(np.sum(f[f"{WALL_STRESS}/{first}/step"][:] <= step))
+            series = {group: list(f[group].keys()) for group in keep if group in f}
             restarts = np.asarray(par.get("restarted_at_steps", np.zeros(0, np.int64)), np.int64)
         self.file.sync()  # nobody opens it for writing while another rank still reads (file locks)
         with self.file.open("a") as h:
             for name in SNAPSHOT_FIELDS:
                 for item in ("value", "step", "time"):
                     h.truncate(f"{GRAINS}/{name}/{item}", keep_snap)
-            for name in profile_series:
-                for item in ("value", "step", "time"):
-                    h.truncate(f"{PROFILES}/{name}/{item}", keep_prof)
+            for group, names in series.items():
+                for name in names:
+                    for item in ("value", "step", "time"):
+                        h.truncate(f"{group}/{name}/{item}", keep[group])
             h.attrs("parameters", {"restarted_at_steps": np.append(restarts, step),
                                    "ranks_after_restart": self.strips.size})
         self.frames = [(int(s), float(t)) for s, t in zip(snap[:keep_snap], times[:keep_snap])]
+        if self.rank == 0:  # the contact frames after the restart's step
+            with h5py.File(self.path, "a") as f:
+                for group in _contact_groups(f):
+                    g = f[group]
+                    keep = int(np.sum(g["frame_step"][:] <= step))
+                    rows = int(g["frame_start"][keep - 1] + g["frame_count"][keep - 1]) if keep else 0
+                    for name, d in g.items():
+                        if isinstance(d, h5py.Dataset):
+                            d.resize(keep if name.startswith("frame_") else rows, axis=0)
+        self.file.sync()
 
     # ---- snapshots
     def snapshot(self, step: int, t: float, fields: dict):
@@ -172,6 +195,33 @@ class Output:
             from .xdmf import write_xdmf
             write_xdmf(self.path, self.frames, self.n_grains)
         self.seconds += time.perf_counter() - t0
+
+    # ---- contacts of a snapshot (output.contacts)
+    def contacts(self, step: int, t: float, tables: dict | None, units: dict | None = None,
+                 attrs: dict | None = None):
+        """Collective: one frame of contact tables, {group: {field: array}} on rank 0 (None
+        elsewhere), the rows of a group the same count for every field. Each group holds
+        its fields' rows of all frames one after the other, and per frame frame_step,
+        frame_time, frame_start (its first row) and frame_count; rank 0 writes with serial
+        h5py once the collective opens have closed."""
+        if self.rank == 0 and tables is not None:
+            with h5py.File(self.path, "a") as f:
+                for group, fields in tables.items():
+                    g = f.require_group(group)
+                    n = len(next(iter(fields.values())))
+                    start = int(g["frame_start"][-1] + g["frame_count"][-1]) if "frame_start" in g and \
+                        len(g["frame_start"]) else 0
+                    for name, value in (("frame_step", step), ("frame_time", t), ("frame_start", start),
+                                        ("frame_count", n)):
+                        _append(g, name, np.asarray([value], np.float64 if name == "frame_time" else np.int64))
+                    for name, value in fields.items():
+                        _append(g, name, np.asarray(value))
+                        if units and units.get(name) and "unit" not in g[name].attrs:
+                            g[name].attrs["unit"] = units[name]
+                    g["frame_time"].attrs["unit"] = "s"
+                    for key, value in (attrs or {}).get(group, {}).items():
+                        g.attrs[key] = value
+        self.file.sync()
 
     # ---- time series of small arrays that rank 0 holds (profiles)
     def series(self, group: str, step: int, t: float, values: dict, shapes: dict,
@@ -213,6 +263,26 @@ class Output:
                 for key, value in (attrs or {}).items():
                     group.attrs[key] = value
         self.file.sync()
+
+
+def _append(group, name: str, rows: np.ndarray):
+    """Append rows along axis 0 to a resizable dataset of the group (created on first use)."""
+    if name not in group:
+        group.create_dataset(name, shape=(0,) + rows.shape[1:], maxshape=(None,) + rows.shape[1:],
+                             dtype=rows.dtype, chunks=(4096,) + rows.shape[1:])
+    d = group[name]
+    d.resize(d.shape[0] + len(rows), axis=0)
+    d[d.shape[0] - len(rows):] = rows
+
+
+def _contact_groups(f) -> list:
+    out = []
+    if CONTACTS in f:
+        f[CONTACTS].visititems(lambda name, obj: out.append(f"{CONTACTS}/{name}")
+                               if isinstance(obj, h5py.Group) and "frame_step" in obj else None)
+        if "frame_step" in f[CONTACTS]:
+            out.append(CONTACTS)
+    return out
 
 
 def _user() -> str:

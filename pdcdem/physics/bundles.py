@@ -30,8 +30,24 @@ Walls = namedtuple("Walls", "lines near")
 History = namedtuple("History", "count partner point xi weight")
 # What the kernels write: force and torque per owned grain, surface points in contact per
 # grain, per-point forces and weights (impact diagnostics; empty when not recorded), the
-# reaction on each wall, the step's statistics (ST_*) and its energy-ledger accumulator
-Sums = namedtuple("Sums", "force torque contact_points point_force point_alpha wall_force stats energy")
+# reaction on each wall, the step's statistics (ST_*) and its energy-ledger accumulator, and
+# the contact log (stress and contact output; empty when not recorded: see log_contact)
+Sums = namedtuple("Sums", "force torque contact_points point_force point_alpha wall_force stats energy "
+                  "contact_log contact_count")
+
+# The contact log: one row per contact seen from its owned grain A (DEM), or per surface
+# point of A in contact (DCDEM), the force on A from that row being
+# w (-F_n n + F_t t), t = (-n_y, n_x), acting at A's centre + (r_x, r_y):
+#   grain   A's global id
+#   partner B's global id, or -1 - k for wall k
+#   rx, ry  from A's centre to the point where the force acts [m]
+#   nx, ny  A's outward normal there (DEM: the line of centres; DCDEM: point i's chord normal)
+#   fn, ft  normal and tangential force of the contact or point [N]
+#   weight  the row's share of its contact (DEM 1; DCDEM alpha_i / sum_i alpha_i)
+#   sliding 1 where the Coulomb limit holds the tangential force, else 0
+#   point   the surface point index i (DEM -1)
+LOG_COLUMNS = ("grain", "partner", "rx", "ry", "nx", "ny", "fn", "ft", "weight", "sliding", "point")
+LOG_WIDTH = len(LOG_COLUMNS)
 
 STATS_SIZE = 7
 # stats slots shared by all contact kernels (the driver reduces them over ranks); the energy
@@ -65,3 +81,31 @@ def note_seam_work(energy, vel_jump, b, fx):
 def point_velocity(vel, spin, a, rx, ry):
     """Velocity of grain a's material at (rx, ry) from its centre: v_a + omega_a x r."""
     return vel[a, 0] - spin[a] * ry, vel[a, 1] + spin[a] * rx
+
+
+@njit(inline="always")
+def log_contact(log, count, ga, partner, rx, ry, nx, ny, fn, ft, w, slides, point):
+    """Append one row to the contact log (the caller tests that the log is not empty: a
+    step that records nothing pays one predictable branch per contact). Rows beyond the
+    log's length are counted, not written (the caller of the kernel refuses the sample)."""
+    k = count[0]
+    if k < log.shape[0]:
+        log[k, 0] = ga
+        log[k, 1] = partner
+        log[k, 2] = rx
+        log[k, 3] = ry
+        log[k, 4] = nx
+        log[k, 5] = ny
+        log[k, 6] = fn
+        log[k, 7] = ft
+        log[k, 8] = w
+        log[k, 9] = 1.0 if slides else 0.0
+        log[k, 10] = point
+    count[0] = k + 1
+
+
+@njit(inline="always")
+def log_normalise(log, count, first, total):
+    """Divide the weights of rows first.. (one DCDEM contact's points) by their sum."""
+    for k in range(first, min(count[0], log.shape[0])):
+        log[k, 8] /= total

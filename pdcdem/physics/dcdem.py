@@ -23,7 +23,8 @@ from numba import njit
 from ..contact.law import (Law, damping_n, dashpot_power, normal_energy, normal_force, reduced_mass, sliding,
                            tangential_energy, tangential_energy_change, tangential_force)
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
-                      Sums, Surface, Walls, note_overlap, note_seam_work, point_velocity)
+                      Sums, Surface, Walls, log_contact, log_normalise, note_overlap, note_seam_work,
+                      point_velocity)
 from .history import note_dropped, recall, share_out, store
 from .ledger import note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
@@ -147,6 +148,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     dt_hist = dt
     n_p = points.shape[1]
     record = point_force.shape[0] > 0
+    log = sums.contact_log.shape[0] > 0  # the contact log (stress, contact output) only at steps that record it
     # per-point scratch for the partners j of the current point i
     buf_j = np.empty(n_p, np.int64)
     buf_dx = np.empty(n_p)
@@ -198,6 +200,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 placed[b] = 1
         c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
         first = new.count[a]  # this pair's springs are stored from here
+        first_row = sums.contact_count[0]
         sum_al = 0.0
         sum_fx = 0.0
         sum_fy = 0.0
@@ -278,6 +281,9 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 stats[ST_OVERFLOW] += 1
             fx_i = -fn_i * nix + ft_i * tix
             fy_i = -fn_i * niy + ft_i * tiy
+            if log:
+                log_contact(sums.contact_log, sums.contact_count, gid[a], gid[b], rix - xa, riy - ya, nix, niy,
+                            fn_i, ft_i, al_sum, slides, i)
             sum_al += al_sum
             sum_fx += al_sum * fx_i
             sum_fy += al_sum * fy_i
@@ -290,6 +296,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         if n_contact == 0:
             continue
         share_out(new, a, first, sum_al)
+        if log:
+            log_normalise(sums.contact_log, sums.contact_count, first_row, sum_al)
         fx = sum_fx / sum_al
         force[a, 0] += fx
         force[a, 1] += sum_fy / sum_al

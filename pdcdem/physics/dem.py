@@ -9,10 +9,10 @@ import math
 
 from numba import njit
 
-from ..contact.law import Law, contact, damping_n, reduced_mass
+from ..contact.law import Law, contact, damping_n, reduced_mass, sliding
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID,  # noqa: F401 (re-exported)
                       ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, STATS_SIZE, History, Lists, Rows, Sums,
-                      note_overlap, note_seam_work)
+                      log_contact, note_overlap, note_seam_work)
 from .history import note_dropped, recall, store
 from .ledger import note_energy
 
@@ -41,6 +41,7 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
     owner, index, touching = lists.owner, lists.index, lists.touching
     force, torque, stats, energy = sums.force, sums.torque, sums.stats, sums.energy
     n_own = rows.n_own
+    log = sums.contact_log.shape[0] > 0  # the contact log is kept only at steps that record it
     n_touch = 0
     for s in range(len(index)):
         a, b = owner[s], index[s]
@@ -86,6 +87,9 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         if not store(new, a, gid[b], -1, xi, 1.0):
             stats[ST_OVERFLOW] += 1
         fx = -fn * nx + ft * tx
+        if log:
+            log_contact(sums.contact_log, sums.contact_count, gid[a], gid[b], lever_a * nx, lever_a * ny, nx, ny,
+                        fn, ft, 1.0, sliding(law, c_n, fn, xi_old + vt * dt, vt), -1)
         force[a, 0] += fx
         force[a, 1] += -fn * ny + ft * ty
         torque[a] += lever_a * ft

@@ -10,8 +10,9 @@ import math
 import numpy as np
 from numba import njit
 
-from ..contact.law import Law, contact, damping_n
-from .bundles import ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, note_overlap, point_velocity
+from ..contact.law import Law, contact, damping_n, sliding
+from .bundles import (ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, log_contact,
+                      log_normalise, note_overlap, point_velocity)
 from .dem import dem_pair_forces
 from .history import note_dropped, recall, share_out, store
 from .ledger import EN_WALL_POWER, exact_add, note_energy
@@ -51,6 +52,7 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
     pos, vel, spin, radius, mass, gid = rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid
     lines = walls.lines
     force, torque, wall_force, stats, energy = sums.force, sums.torque, sums.wall_force, sums.stats, sums.energy
+    log = sums.contact_log.shape[0] > 0
     for a in walls.near:
         for w in range(lines.shape[0]):
             y_w, side, u_w = lines[w, 0], lines[w, 1], lines[w, 2]
@@ -74,6 +76,9 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
                 stats[ST_OVERFLOW] += 1
             note_energy(energy, 1.0, u, p, stick, slip)
             fx, fy = ft * tx, -fn * ny
+            if log:
+                log_contact(sums.contact_log, sums.contact_count, gid[a], partner, 0.0, lever * ny, 0.0, ny, fn, ft,
+                            1.0, sliding(law, c_n, fn, xi_old + vt * dt, vt), -1)
             force[a, 0] += fx
             force[a, 1] += fy
             torque[a] += lever * ft
@@ -95,6 +100,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
     points, placed, q = surface.points, surface.placed, surface.weight_exponent
     lines = walls.lines
     force, torque, wall_force, stats, energy = sums.force, sums.torque, sums.wall_force, sums.stats, sums.energy
+    log = sums.contact_log.shape[0] > 0
     n_p = points.shape[1]
     for a in walls.near:
         xa, ya = pos[a, 0], pos[a, 1]
@@ -114,6 +120,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
             c_n = damping_n(law, mass[a])
             partner = -1 - w
             first = new.count[a]
+            first_row = sums.contact_count[0]
             sum_al = 0.0
             sum_fx = 0.0
             sum_fy = 0.0
@@ -139,6 +146,9 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
                 fn, ft, xi, u, p, stick, slip = contact(law, c_n, dx, vn, xi_old, vt, dt)
                 if not store(new, a, partner, i, xi, al):
                     stats[ST_OVERFLOW] += 1
+                if log:
+                    log_contact(sums.contact_log, sums.contact_count, gid[a], partner, rix - xa, riy - ya, 0.0, ny,
+                                fn, ft, al, sliding(law, c_n, fn, xi_old + vt * dt, vt), i)
                 sum_al += al
                 sum_fx += al * ft * tx
                 sum_fy += al * (-fn * ny)
@@ -151,6 +161,8 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
             if n_contact == 0:
                 continue
             share_out(new, a, first, sum_al)
+            if log:
+                log_normalise(sums.contact_log, sums.contact_count, first_row, sum_al)
             fx, fy = sum_fx / sum_al, sum_fy / sum_al
             force[a, 0] += fx
             force[a, 1] += fy

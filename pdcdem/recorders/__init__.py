@@ -4,6 +4,7 @@
     Snapshots       every grain, every output.snapshot_every seconds (H5MD file)
     Checkpoints     the full state at every periodic snapshot and at the end
     Profiles        binned profiles across y, time-averaged over windows
+    Stress          binned stress tensor and contact network, wall stresses
     ImpactRecorder  the two grains of an impact, every step
 
 Triggers: Periodic (every N steps), EveryTime (every t seconds of simulated time),
@@ -14,7 +15,7 @@ from .base import NEVER, AtEnd, AtStart, EveryTime, FromStep, Periodic, Recorder
 # imported on first use: a run imports only the recorders its scene asks for (and h5py only
 # with a file to write)
 _RECORDERS = {"Checkpoints": "checkpoints", "EnergyLedger": "energy", "ImpactRecorder": "impact",
-              "Profiles": "profiles", "Snapshots": "snapshots"}
+              "Profiles": "profiles", "Snapshots": "snapshots", "Stress": "stress"}
 __all__ = ["NEVER", "AtEnd", "AtStart", "EveryTime", "FromStep", "Periodic", "Recorder", "Trigger", *_RECORDERS]
 
 

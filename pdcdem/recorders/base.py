@@ -157,6 +157,7 @@ class Recorder:
     the end only if the last step was not recorded)."""
     name: str | None = None  # checkpoint group; None: nothing to save
     wants_point_forces = False  # the force kernels then keep per-point forces (impact diagnostics)
+    wants_contacts = False  # the force kernels then keep the contact log at the steps it is due
 
     def __init__(self, trigger: Trigger):
         self.trigger = trigger
