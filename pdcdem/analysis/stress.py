@@ -296,7 +296,7 @@ class StressAccumulator:
             con_c = cell["contact"] / (samples * self.length_x * self.height)
             ok = np.isfinite(vel)
             rate_c = np.polyfit(centres[ok], vel[ok], 1)[0] if ok.sum() >= 2 else np.nan
-            cell_out = _derived(kin_c, rate_c, self.rho, self.diameter)
+            cell_out = _derived(kin_c + con_c, rate_c, self.rho, self.diameter)
             cell_out |= {"stress_kinetic": kin_c, "stress_contact": con_c, "velocity_x": np.nan,
                          "coordination": cell["z"] / cell["grains"], "coordination_2": cell["z_2"] / cell["grains_2"],
                          "sliding_fraction": cell["sliding"] / cell["n_contacts"],
