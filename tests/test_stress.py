@@ -10,7 +10,7 @@ from mpi4py import MPI
 from output_helpers import datasets, run
 from pdcdem import InitialState, Simulation
 from pdcdem.analysis.stress import StressAccumulator, row_forces, segment_fractions
-from pdcdem.recorders import Profiles, Stress
+from pdcdem.recorders import EveryTime, Recorder, Stress
 from pdcdem.recorders.stress import gathered_log
 from helpers import load
 
@@ -89,17 +89,34 @@ GAS = dict(scene__method="dem", contact__mu=0.0, contact__e_n=1.0, initial__velo
 
 
 def test_kinetic_stress_of_a_gas_at_rest_is_density_times_velocity_variance():
+    """A frictionless elastic gas with no mean flow: per bin, sigma_k = density x the velocity
+    variance (about the window's mean), from the grains gathered at every sample by a
+    recorder of the test's own (centre-binned: the same within the grains cut by a bin edge)."""
     s = load("shear_cell", **GAS)
     sim = Simulation(s, MPI.COMM_SELF)
-    prof, stress = sim.add_recorder(Profiles(sim)), sim.add_recorder(Stress(sim))
+
+    class Velocities(Recorder):
+        def __init__(self):
+            super().__init__(EveryTime(GAS["output__profile_every"]))
+            self.rows = []
+
+        def record(self, sim):
+            self.rows.append((sim.grains.pos[:, 1].copy(), sim.grains.vel.copy()))
+
+    stress, seen = sim.add_recorder(Stress(sim)), sim.add_recorder(Velocities())
     sim.run(progress=False)
-    p, st = prof.written[-1][2], stress.written[-1][2]
-    rho = sim.grains.mass[0] / (math.pi * R * R)
-    density = p["solid_fraction"] * rho
-    # trace: density x the velocity variance (2 x the profiles' temperature, per degree of freedom)
+    st = stress.written[-1][2]
+    assert stress.written[-1][2]["samples"] == len(seen.rows) == 50
+    y = np.concatenate([r[0] for r in seen.rows])
+    v = np.concatenate([r[1] for r in seen.rows])
+    m = sim.grains.mass[0]
+    b = np.minimum((y / 0.2).astype(int), 4)
     kin = st["stress_kinetic"]
-    assert np.trace(kin, axis1=1, axis2=2) == pytest.approx(2 * density * p["temperature"], rel=1e-10)
-    # at rest in the mean the variance is isotropic and the shear part vanishes (to the noise)
+    for k in range(5):
+        vk = v[b == k] - v[b == k].mean(0)
+        by_centres = m * (vk[:, :, None] * vk[:, None, :]).sum(0) / (50 * 1.0 * 0.2)
+        assert kin[k] == pytest.approx(by_centres, rel=0.06, abs=0.03 * np.trace(by_centres)), k
+    # at rest in the mean the cell's variance is isotropic and its shear part vanishes (to the noise)
     cell = st["cell_stress_kinetic"]
     scale = np.trace(cell) / 2
     assert abs(cell[0, 0] - cell[1, 1]) < 0.15 * scale and abs(cell[0, 1]) < 0.1 * scale, cell
@@ -107,20 +124,23 @@ def test_kinetic_stress_of_a_gas_at_rest_is_density_times_velocity_variance():
 
 
 def test_kinetic_stress_of_a_prescribed_field_per_component():
-    """Grains wholly inside bin 1 moving at +-u in x (mean zero), at rest in bin 3: sigma_xx =
-    density u^2 there, every other component zero; the mean velocity is taken out per bin."""
+    """Grains wholly inside bin 1 moving at +-u in x, two samples: sigma_xx = density u^2
+    there, every other component zero. Bin 3 moves as a block at +u in one sample and -u in
+    the other: about the window's mean (zero) its variance is u^2 (the momentum it carries
+    across the window counts), where a per-sample mean would give none."""
     edges = np.linspace(0.0, 1.0, 6)
     y = np.array([0.3, 0.3, 0.3, 0.3, 0.7, 0.7])
-    vx = np.array([1.0, -1.0, 1.0, -1.0, 2.0, 2.0])  # bin 3 moves as a block: no fluctuation
     m, r = np.full(6, 2.0), np.full(6, 0.05)
-    grains = {"gid": np.arange(6), "pos": np.stack([np.linspace(0, 1, 6), y], 1), "vel": np.stack([vx, 0 * vx], 1),
-              "mass": m, "radius": r}
     acc = StressAccumulator(edges, 2.0, None, 1.0, 0.1)
-    acc.add(grains, np.zeros((0, 11)))
+    for sign in (1.0, -1.0):
+        vx = np.array([1.0, -1.0, 1.0, -1.0, sign, sign])
+        grains = {"gid": np.arange(6), "pos": np.stack([np.linspace(0, 1, 6), y], 1),
+                  "vel": np.stack([vx, 0 * vx], 1), "mass": m, "radius": r}
+        acc.add(grains, np.zeros((0, 11)))
     kin = acc.result()["stress_kinetic"]
     area = 2.0 * 0.2
     assert kin[1] == pytest.approx(np.array([[4 * 2.0 * 1.0 / area, 0], [0, 0]]), rel=1e-12)
-    assert np.all(kin[3] == 0.0)
+    assert kin[3] == pytest.approx(np.array([[2 * 2.0 * 1.0 / area, 0], [0, 0]]), rel=1e-12)
 
 
 SHEAR_DENSE = dict(scene__method="dem", grains__count=100, domain__length_x=0.5, domain__length_y=0.5,
@@ -128,40 +148,51 @@ SHEAR_DENSE = dict(scene__method="dem", grains__count=100, domain__length_x=0.5,
                    output__progress=False)
 
 
-def test_steady_plane_shear_stress_is_uniform_and_equals_the_walls():
-    """Phi = 0.50 between walls at +-0.5 m/s, windows of 0.5 s as blocks, the first 1 s left
-    out: the shear stress of every bin and of the cell equals the walls' (momentum balance),
-    within 4 standard errors of the difference of their block means (8 blocks: the momentum
-    the grains between a bin and a wall gain or lose in a block is in its scatter)."""
+def test_plane_shear_stress_is_uniform_and_balances_the_walls():
+    """Phi = 0.50 between walls at +-0.5 m/s, windows of 0.5 s as blocks after the first
+    1.25 s. Momentum balance over a window of length T: the cell's shear stress equals the
+    mean of the two walls' minus dJ/dt / A, J = sum m v_x (y - L_y / 2) (in a steady state
+    dJ/dt = 0; this small cell still drifts, so the balance is checked with it), and every
+    bin's equals the cell's, each within 4 standard errors of the run's own 8 block means."""
     s = load("shear_cell", **SHEAR_DENSE)
     sim = Simulation(s, MPI.COMM_SELF)
     stress = sim.add_recorder(Stress(sim))
+
+    class Moment(Recorder):  # J at every window's end
+        def __init__(self):
+            super().__init__(EveryTime(SHEAR_DENSE["output__profile_window"]))
+            self.rows = {}
+
+        def record(self, sim):
+            g = sim.grains
+            self.rows[sim.step_count] = float(np.sum(g.mass * g.vel[:, 0] * (g.pos[:, 1] - 0.25)))
+
+    moment = sim.add_recorder(Moment())
     sim.run(progress=False)
     ends = [step for step, _, _ in stress.written]
     windows = [(prev, step, v) for prev, (step, t, v) in zip([0] + ends, stress.written)
                if v["complete"] and t > 1.25]
     assert len(windows) == 8
-    # the walls' samples of each window (both walls: they carry the same shear stress in the mean)
-    wall_blocks = np.array([np.mean([r[2]["shear_stress"] for r in stress.wall_rows if prev < r[0] <= step])
-                            for prev, step, _ in windows])
-    windows = [(step, v) for _, step, v in windows]
-    cell = np.array([v["cell_shear_stress"] for _, v in windows])
-    bins = np.array([v["shear_stress"] for _, v in windows])  # (blocks, bins)
+    area, T = 0.25, SHEAR_DENSE["output__profile_window"]
+    walls = np.array([np.mean([r[2]["shear_stress"] for r in stress.wall_rows if prev < r[0] <= step])
+                      for prev, step, _ in windows])  # both walls' mean
+    drift = np.array([(moment.rows[step] - moment.rows[prev]) / (T * area) for prev, step, _ in windows])
+    cell = np.array([v["cell_shear_stress"] for *_, v in windows])
+    bins = np.array([v["shear_stress"] for *_, v in windows])  # (blocks, bins)
 
-    def close(a, b):
-        d = a - b
+    def within(d):
         err = d.std(ddof=1, axis=0) / math.sqrt(len(d))
         return np.abs(d.mean(0)) < 4 * err, d.mean(0), err
 
-    tau = wall_blocks.mean()
-    assert tau > 0 and wall_blocks.std(ddof=1) / math.sqrt(8) < 0.3 * tau
-    ok, diff, err = close(cell, wall_blocks)
-    assert ok and err < 0.3 * tau, (cell.mean(), tau, diff, err)
-    ok, diff, err = close(bins, wall_blocks[:, None])
-    assert np.all(ok), (bins.mean(0), tau, diff, err)
+    tau = walls.mean()
+    assert tau > 0 and walls.std(ddof=1) / math.sqrt(8) < 0.3 * tau
+    ok, diff, err = within(cell - (walls - drift))
+    assert ok and err < 0.2 * tau, (cell.mean(), tau, drift.mean(), diff, err)
+    ok, diff, err = within(bins - cell[:, None])
+    assert np.all(ok), (bins.mean(0), cell.mean(), diff, err)
     # the cell's stress is the height average of the bins' (the bins split every contact)
     assert cell == pytest.approx(bins.mean(1), rel=1e-9)
-    assert 0.0 < cell.mean() / np.mean([v["cell_pressure"] for _, v in windows]) < 1.5
+    assert 0.0 < cell.mean() / np.mean([v["cell_pressure"] for *_, v in windows]) < 1.5
 
 
 def test_cell_stress_is_the_virial_of_the_snapshot_contacts(tmp_path):

@@ -6,9 +6,11 @@ mass model gives), and compressive positive: sigma = -(Cauchy stress), so the fo
 length of the grains on a wall with outward normal n (out of the grains) is sigma . n. In
 components sigma[i, j], i the force component and j the lever (branch) component:
 
-  kinetic  sigma_k[i, j] = (1 / A) sum_grains m v'_i v'_j, v' = v - V_bin (the bin's
-           mass-weighted mean velocity in that sample), each grain shared between bins by
-           the exact area of its disk in each (analysis/profiles.py's weights);
+  kinetic  sigma_k[i, j] = (1 / A) sum_grains m v'_i v'_j, v' = v - V_bin, V_bin the bin's
+           mass-weighted mean velocity over the window (not per sample: the bin-scale
+           fluctuations of the mean, a cluster moving up slower than the bin, carry momentum
+           too, and momentum balance across the bins needs them), each grain shared between
+           bins by the exact area of its disk in each (analysis/profiles.py's weights);
   contact  sigma_c[i, j] = -(1 / A) sum_grains sum_contacts f_i r_j, f the force on the
            grain at the point grain centre + r (every row of the contact log,
            physics/bundles.py LOG_COLUMNS: one per DEM contact, one per DCDEM surface point
@@ -71,14 +73,14 @@ UNITS = {"stress": "N m-1", "stress_symmetric": "N m-1", "stress_kinetic": "N m-
          "velocity_x": "m s-1", "shear_rate": "s-1", "inertial_number": "", "coordination": "",
          "coordination_2": "", "sliding_fraction": ""}
 DEFINITIONS = ("compressive-positive 2D stress [N/m], sigma[i, j] with i the force and j the lever component; "
-               "kinetic = sum m v' v' / A about the bin's mean velocity per sample; contact = -sum f r / A over the "
+               "kinetic = sum m v' v' / A about the bin's mean velocity over the window; contact = -sum f r / A over the "
                "contact log's rows (f the force on a grain at its centre + r), each lever segment shared between bins "
                "by its length in each (line-of-centres split); P = tr/2, shear_stress = -(s_xy + s_yx)/2, "
                "antisymmetric = (s_xy - s_yx)/2, mu_eff = shear_stress/P, I = |shear_rate| d sqrt(rho/P) with d the mean "
                "diameter and rho = m/(pi R^2) averaged over grains; Z per grain incl. wall contacts, coordination_2 over "
                "grains with >= 2 contacts; fabric = <n n>; cell values: the same over the whole cell; sums over the "
                "window's samples")
-SUMS = ("mass", "momentum_x", "kinetic", "contact", "area", "z_area", "z2_area", "z2_zarea", "n_contacts",
+SUMS = ("mass", "momentum_x", "momentum_y", "kinetic", "contact", "area", "z_area", "z2_area", "z2_zarea", "n_contacts",
         "sliding", "fabric")
 CELL_SUMS = ("contact", "grains", "z", "grains_2", "z_2", "n_contacts", "sliding", "fabric")
 WALL_QUANTITIES = ("normal_stress", "shear_stress", "force", "height", "velocity_x")
@@ -224,16 +226,13 @@ class StressAccumulator:
             vyk, mk, rk, idx = (np.concatenate([a, a[lo], a[hi]]) for a in (vy, mass, radius, idx))
         i, b, area = bin_overlaps(yk, rk, self.edges)
         w = mk[i] * area / (np.pi * rk[i] ** 2)
-        m = np.bincount(b, w, n)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean_x = np.bincount(b, w * vxk[i], n) / m
-            mean_y = np.bincount(b, w * vyk[i], n) / m
-        dv = np.stack([vxk[i] - mean_x[b], vyk[i] - mean_y[b]], 1)
-        s["mass"] += m
-        s["momentum_x"] += np.bincount(b, w * vxk[i], n)
+        v = np.stack([vxk[i], vyk[i]], 1)
+        s["mass"] += np.bincount(b, w, n)
+        s["momentum_x"] += np.bincount(b, w * v[:, 0], n)
+        s["momentum_y"] += np.bincount(b, w * v[:, 1], n)
         for p in range(2):
-            for q in range(2):
-                s["kinetic"][:, p, q] += np.bincount(b, w * dv[:, p] * dv[:, q], n)
+            for q in range(2):  # sum w v v; the window's mean flow is taken out in result()
+                s["kinetic"][:, p, q] += np.bincount(b, w * v[:, p] * v[:, q], n)
         # contacts
         row_grain = np.searchsorted(gid, log[:, C_GRAIN].astype(np.int64))
         y0 = y[row_grain]
@@ -283,7 +282,11 @@ class StressAccumulator:
         h = self.height / n
         centres = 0.5 * (self.edges[1:] + self.edges[:-1])
         with np.errstate(invalid="ignore", divide="ignore"):
-            kin = s["kinetic"] / (samples * self.length_x * h)
+            # sum w (v - V)(v - V) = sum w v v - M V V, V the bin's mean velocity over the window
+            mom = np.stack([s["momentum_x"], s["momentum_y"]], 1)
+            mass = np.where(s["mass"] > 0, s["mass"], np.inf)
+            fluct = s["kinetic"] - mom[:, :, None] * mom[:, None, :] / mass[:, None, None]
+            kin = fluct / (samples * self.length_x * h)
             con = s["contact"] / (samples * self.length_x * h)
             vel = s["momentum_x"] / np.where(s["mass"] > 0, s["mass"], np.nan)
             rate = np.gradient(vel, centres) if n > 1 else np.full(n, np.nan)
@@ -292,7 +295,7 @@ class StressAccumulator:
                     "coordination": s["z_area"] / s["area"], "coordination_2": s["z2_zarea"] / s["z2_area"],
                     "sliding_fraction": s["sliding"] / s["n_contacts"],
                     "fabric": s["fabric"] / s["n_contacts"][:, None, None]}
-            kin_c = s["kinetic"].sum(0) / (samples * self.length_x * self.height)
+            kin_c = fluct.sum(0) / (samples * self.length_x * self.height)
             con_c = cell["contact"] / (samples * self.length_x * self.height)
             ok = np.isfinite(vel)
             rate_c = np.polyfit(centres[ok], vel[ok], 1)[0] if ok.sum() >= 2 else np.nan
