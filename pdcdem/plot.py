@@ -5,6 +5,8 @@
                      the last window in colour, the earlier ones in grey
 - NAME_impact.png    pair-force traces and normal force against overlap (Figs. 9, 10, 14),
                      when the file has impact diagnostics
+- NAME_stress.png, NAME_wall_stress.png, NAME_force_chains.png  with output.stress and
+                     output.contacts (plot_stress.py)
 - NAME.gif (+ NAME.mp4 where ffmpeg exists) with --movie: every snapshot
 """
 from __future__ import annotations
@@ -38,8 +40,10 @@ def plot_file(path: Path, out_dir: Path | None = None, movie: bool = False) -> l
         if f"{GRAINS}/position/value" not in f:
             raise ValueError(f"{path} has no snapshots (/{GRAINS}/position/value): not a pdcdem output file")
         info = _scene(f)
-        for name, make in (("snapshot", snapshot_figure), ("profiles", profiles_figure), ("impact", impact_figure)):
-            fig = make(f, info)
+        from .plot_stress import figures as stress_figures
+        made = [(name, make(f, info)) for name, make in (("snapshot", snapshot_figure), ("profiles", profiles_figure),
+                                                         ("impact", impact_figure))] + stress_figures(f, info)
+        for name, fig in made:
             if fig is None:
                 continue
             target = out_dir / f"{stem}_{name}.png"
