@@ -252,3 +252,15 @@ def test_restart_continues_the_open_stress_window_exactly(tmp_path, method):
         assert "contacts/points/weight" in a
     for name in new:
         assert np.array_equal(a[name], b[name], equal_nan=True), name
+
+
+def test_stress_needs_a_cell_and_a_window_with_samples():
+    from pdcdem.scene import SceneError
+    sim = Simulation(load("normal_impact", output__stress=True), MPI.COMM_SELF)
+    with pytest.raises(SceneError, match="output.stress needs a cell"):
+        Stress(sim)
+    s = load("shear_cell", scene__method="dem", output__profile_every=0.1, output__profile_window=0.05)
+    with pytest.raises(SceneError, match="output.profile_window = 0.05 s is shorter"):
+        Stress(Simulation(s, MPI.COMM_SELF))
+    with pytest.raises(SceneError, match="output.contacts"):
+        load("shear_cell", output__contacts="yes")
