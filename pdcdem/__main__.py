@@ -124,7 +124,7 @@ def _assemble(sim, s, ckpt, path, lock, disk) -> SimpleNamespace:
         if "energy" in ckpt.recorders:  # the energy ledger's books continue (else they restart here)
             sim.ledger.restore(ckpt.recorders["energy"])
     output = Output.of(sim, path, resume_step=None if ckpt is None else ckpt.step, disk=disk)
-    snapshots = Snapshots(output, s["output.snapshot_every"])
+    snapshots = Snapshots(output, s["output.snapshot_every"], contacts=s["output.contacts"])
     sim.add_recorder(snapshots)
     impact = None
     if s["output.profiles"]:
@@ -133,6 +133,12 @@ def _assemble(sim, s, ckpt, path, lock, disk) -> SimpleNamespace:
         if ckpt is not None and "profiles" in ckpt.recorders:
             profiles.restore(ckpt.recorders["profiles"])
         sim.add_recorder(profiles)
+    if s["output.stress"]:
+        from .recorders import Stress
+        stress = Stress(sim, output)
+        if ckpt is not None and "stress" in ckpt.recorders:
+            stress.restore(ckpt.recorders["stress"])
+        sim.add_recorder(stress)
     if s["output.impact"]:
         from .recorders import ImpactRecorder
         impact = ImpactRecorder(s["output.surface_force_time"])

@@ -29,7 +29,9 @@ from helpers import load, run_impact
 from pdcdem.contact.law import make_law
 from pdcdem.initial import grain_mass
 from pdcdem.physics import history
-from pdcdem.physics.bundles import ST_CONTACTS, ST_LOST_CENTRE, STATS_SIZE, History, Lists, Rows, Sums, Surface
+from pdcdem.contact.law import law_array
+from pdcdem.physics.bundles import (LOG_WIDTH, ST_CONTACTS, ST_LOST_CENTRE, STATS_SIZE, History, Lists, Rows, Sums,
+                                    Surface)
 from pdcdem.physics.dcdem import dcdem_forces, partner_window, partners_in_window, partners_on_arc
 from pdcdem.physics.ledger import accumulator
 from pdcdem.physics.surface import place_surface_points, point_table
@@ -61,8 +63,9 @@ def run_pair(pos, radius, n_p, angle=(0.0, 0.0), vel=((0.0, 0.0), (0.0, 0.0)), s
     new = history.empty(2, slots)
     sums = Sums(force=np.zeros((2, 2)), torque=np.zeros(2), contact_points=np.zeros(2, np.int64),
                 point_force=np.zeros((2, n_p, 2)), point_alpha=np.zeros((2, n_p)), wall_force=np.zeros((0, 2)),
-                stats=np.zeros(STATS_SIZE), energy=accumulator())
-    dcdem_forces(tuple(rows), tuple(surface), tuple(lists), tuple(law), old, new, float(dt), tuple(sums))
+                stats=np.zeros(STATS_SIZE), energy=accumulator(), contact_log=np.zeros((0, LOG_WIDTH)),
+                contact_count=np.zeros(1, np.int64))
+    dcdem_forces(tuple(rows), tuple(surface), tuple(lists), law_array(law), old, new, float(dt), tuple(sums))
     return sums, History(*new)
 
 
