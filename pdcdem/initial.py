@@ -35,37 +35,80 @@ def impact_pair(scene: Scene):
     return pos, vel, np.array([r1, r2])
 
 
-@njit(cache=True)
-def _random_sequential(n, radius, lx, ly, seed, max_tries):
-    """Random sequential addition, periodic in x, with grains inside 0 < y < ly.
+# the drawn radii use their own random stream, apart from placement and velocities
+RADII_STREAM = 7
 
-    Cells are at most sqrt(2) R wide, so each holds at most one centre: O(n) expected.
+
+def draw_radii(scene: Scene, n: int | None = None) -> np.ndarray:
+    """grains.count radii of grains.distribution, drawn from scene.seed (reproducible: the same
+    seed gives the same radii on any rank count; every rank draws them all).
+
+    monodisperse  grains.radius
+    uniform       uniform in [radius_min, radius_max]
+    bidisperse    round(number_fraction n) grains of R_1, the rest R_2, in a seeded random order
+    lognormal     ln R normal (ln median, sigma), redrawn until in [radius_min, radius_max]
+    """
+    s = scene
+    n = s["grains.count"] if n is None else n
+    dist = s["grains.distribution"]
+    rng = np.random.default_rng([s["scene.seed"], RADII_STREAM])
+    if dist == "monodisperse":
+        return np.full(n, s["grains.radius"])
+    if dist == "uniform":
+        return rng.uniform(s["grains.radius_min"], s["grains.radius_max"], n)
+    if dist == "bidisperse":
+        r1, r2 = s["grains.bidisperse_radii"]
+        n1 = int(round(s["grains.number_fraction"] * n))
+        return rng.permutation(np.concatenate([np.full(n1, float(r1)), np.full(n - n1, float(r2))]))
+    lo, hi = s["grains.radius_min"], s["grains.radius_max"]
+    mu, sigma = math.log(s["grains.median"]), s["grains.sigma"]
+    out = np.empty(0)
+    while len(out) < n:  # the scene check keeps at least 1e-3 of the draws in bounds
+        r = np.exp(rng.normal(mu, sigma, 2 * (n - len(out)) + 16))
+        out = np.concatenate([out, r[(r >= lo) & (r <= hi)]])
+    return out[:n]
+
+
+@njit(cache=True)
+def _random_sequential(radius, lx, ly, seed, max_tries):
+    """Random sequential addition of disks of the given radii, in that order, periodic in x,
+    with grains inside r < y < ly - r. Returns the positions of the grains placed (a prefix).
+
+    Cells are at most sqrt(2) R_min wide, so each holds at most one centre; a new grain
+    checks the cells within R + R_max of it: O(n) expected for a narrow size range.
     """
     np.random.seed(seed)
-    nx = int(math.ceil(lx / (math.sqrt(2.0) * radius)))
-    ny = int(math.ceil(ly / (math.sqrt(2.0) * radius)))
+    n = len(radius)
+    r_min, r_max = radius.min(), radius.max()
+    nx = int(math.ceil(lx / (math.sqrt(2.0) * r_min)))
+    ny = int(math.ceil(ly / (math.sqrt(2.0) * r_min)))
     sx, sy = lx / nx, ly / ny
-    reach_x = int(math.ceil(2.0 * radius / sx))
-    reach_y = int(math.ceil(2.0 * radius / sy))
     grid = -np.ones((nx, ny), np.int64)
     pos = np.empty((n, 2))
     placed = 0
     tries = 0
     while placed < n and tries < max_tries:
         tries += 1
+        r = radius[placed]
         x = lx * np.random.random()
-        y = radius + (ly - 2.0 * radius) * np.random.random()
+        y = r + (ly - 2.0 * r) * np.random.random()
         cx = min(nx - 1, int(x / sx))
         cy = min(ny - 1, int(y / sy))
         ok = grid[cx, cy] < 0
+        reach_x = int(math.ceil((r + r_max) / sx))
+        reach_y = int(math.ceil((r + r_max) / sy))
         for i in range(cx - reach_x, cx + reach_x + 1):
+            if not ok:
+                break
             for j in range(max(0, cy - reach_y), min(ny, cy + reach_y + 1)):
                 b = grid[i % nx, j]
-                if ok and b >= 0:
+                if b >= 0:
                     ddx = pos[b, 0] - x
                     ddx -= lx * round(ddx / lx)  # nearest periodic image
-                    if ddx * ddx + (pos[b, 1] - y) ** 2 < 4.0 * radius * radius:
+                    d = r + radius[b]
+                    if ddx * ddx + (pos[b, 1] - y) ** 2 < d * d:
                         ok = False
+                        break
         if ok:
             grid[cx, cy] = placed
             pos[placed, 0] = x
@@ -74,18 +117,39 @@ def _random_sequential(n, radius, lx, ly, seed, max_tries):
     return pos[:placed]
 
 
-def random_pack(scene: Scene):
-    n, r = scene["grains.count"], scene["grains.radius"]
+# random sequential addition of disks jams near 0.547 (monodisperse, Feder 1980); a scene
+# asking for more is refused before trying
+RSA_LIMIT = 0.55
+
+
+def place(scene: Scene, radius: np.ndarray) -> np.ndarray:
+    """Seeded non-overlapping positions for these radii (gid order kept): the largest grains
+    are placed first (a large grain finds no room among many small ones late in the fill)."""
+    n = len(radius)
     lx, ly = scene["domain.length_x"], scene["domain.length_y"]
-    fraction = n * np.pi * r * r / (lx * ly)
-    if fraction > 0.55:
+    fraction = float(np.sum(np.pi * radius**2)) / (lx * ly)
+    what = f"{n} grains of radius {radius.min():.4g}..{radius.max():.4g} m" if radius.min() < radius.max() else \
+        f"{n} grains of radius {radius[0]} m"
+    if fraction > RSA_LIMIT:
         raise SceneError(
-            f"grains.count = {n} grains of radius {r} m fill {fraction:.3f} of the cell, more than a "
-            f"random packing can place (about 0.55); lower grains.count or enlarge the cell")
-    pos = _random_sequential(n, r, lx, ly, scene["scene.seed"], 2000 * n + 10000)
-    if len(pos) < n:
-        raise SceneError(f"could only place {len(pos)} of grains.count = {n} grains without overlap "
-                         f"(seed {scene['scene.seed']}); lower grains.count or enlarge the cell")
+            f"grains.count = {what} fill {fraction:.3f} of the cell, more than a random packing can place "
+            f"(about {RSA_LIMIT}); lower grains.count, enlarge the cell, or use initial.kind = 'compressed_pack'")
+    if 2.0 * radius.max() >= ly:
+        raise SceneError(f"the largest grain (radius {radius.max():.4g} m) does not fit in domain.length_y = {ly} m")
+    order = np.argsort(-radius, kind="stable")
+    placed = _random_sequential(np.ascontiguousarray(radius[order]), lx, ly, scene["scene.seed"], 2000 * n + 10000)
+    if len(placed) < n:
+        raise SceneError(f"could only place {len(placed)} of grains.count = {what} without overlap "
+                         f"(seed {scene['scene.seed']}); lower grains.count, enlarge the cell, or use "
+                         "initial.kind = 'compressed_pack'")
+    pos = np.empty((n, 2))
+    pos[order] = placed
+    return pos
+
+
+def initial_velocities(scene: Scene, pos: np.ndarray) -> np.ndarray:
+    """initial.velocity's profile plus initial.fluctuation's seeded noise."""
+    n, ly = len(pos), scene["domain.length_y"]
     vel = np.zeros((n, 2))
     if scene["initial.velocity"] == "linear_shear":
         if scene["domain.y_boundary"] == "lees_edwards":
@@ -96,7 +160,13 @@ def random_pack(scene: Scene):
     if scene["initial.fluctuation"] > 0:
         rng = np.random.default_rng(scene["scene.seed"])
         vel += rng.normal(0.0, scene["initial.fluctuation"], vel.shape)
-    return pos, vel, np.full(n, r)
+    return vel
+
+
+def random_pack(scene: Scene):
+    radius = draw_radii(scene)
+    pos = place(scene, radius)
+    return pos, initial_velocities(scene, pos), radius
 
 
 def check_no_overlap(pos, radius, length_x=None):

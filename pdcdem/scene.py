@@ -61,6 +61,17 @@ def _angle(v):
     return None if 0 <= v < 90 else "must lie in [0, 90) degrees"
 
 
+def _fraction01(v):
+    return None if 0 <= v <= 1 else "must lie in [0, 1]"
+
+
+def _vector2(v):
+    if len(v) != 2 or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                              for x in v):
+        return "must list two finite numbers [x, y]"
+    return None
+
+
 def _radii(v):
     if len(v) != 2:
         return "must list exactly two radii (grain 1, grain 2)"
@@ -85,12 +96,29 @@ SCHEMA: tuple[Key, ...] = (
         choices=("disk", "sphere")),
     Key("grains", "thickness", FLOAT, 1.0, "m", "Out-of-plane thickness of a disk (mass_model = disk).",
         _positive),
-    Key("grains", "radius", FLOAT, 0.02, "m", "Grain radius R of a random packing.", _positive),
+    Key("grains", "radius", FLOAT, 0.02, "m", "Grain radius R of a random packing (distribution = monodisperse).",
+        _positive),
+    Key("grains", "distribution", str, "monodisperse", "-",
+        "Grain radii: monodisperse (grains.radius), uniform in [radius_min, radius_max], bidisperse "
+        "(bidisperse_radii, a number fraction of the first), lognormal (median, sigma) truncated to "
+        "[radius_min, radius_max]; drawn from scene.seed.",
+        choices=("monodisperse", "uniform", "bidisperse", "lognormal")),
+    Key("grains", "radius_min", OPT_FLOAT, None, "m", "uniform, lognormal: smallest radius R_min.", _positive),
+    Key("grains", "radius_max", OPT_FLOAT, None, "m", "uniform, lognormal: largest radius R_max.", _positive),
+    Key("grains", "bidisperse_radii", (list, type(None)), None, "m", "bidisperse: the two radii [R_1, R_2].",
+        _radii),
+    Key("grains", "number_fraction", FLOAT, 0.5, "-",
+        "bidisperse: number fraction of grains of radius R_1 (rounded to a whole count).", _fraction01),
+    Key("grains", "median", OPT_FLOAT, None, "m", "lognormal: median radius exp(mean of ln R).", _positive),
+    Key("grains", "sigma", OPT_FLOAT, None, "-", "lognormal: standard deviation of ln R (before truncation).",
+        _positive),
     Key("grains", "count", int, 357, "-", "Number of grains of a random packing.", _at_least(1)),
     # --- initial state
     Key("initial", "kind", str, "random_pack", "-",
-        "impact_pair: two grains on a collision course; random_pack: seeded non-overlapping packing.",
-        choices=("impact_pair", "random_pack")),
+        "impact_pair: two grains on a collision course; random_pack: seeded non-overlapping packing; "
+        "compressed_pack: a random packing whose radii grow to initial.target_fraction or "
+        "initial.target_pressure; file: a frame of a snapshot file or a checkpoint (initial.file).",
+        choices=("impact_pair", "random_pack", "compressed_pack", "file")),
     Key("initial", "radii", list, [0.05, 0.05], "m", "impact_pair: radii of grain 1 and grain 2.", _radii),
     Key("initial", "impact_angle", FLOAT, 10.0, "deg",
         "impact_pair: angle theta between the relative velocity and the line of centres.", _angle),
@@ -105,6 +133,20 @@ SCHEMA: tuple[Key, ...] = (
     Key("initial", "fluctuation", FLOAT, 0.0, "m/s",
         "random_pack: standard deviation of a seeded random velocity added to each component.",
         _non_negative),
+    Key("initial", "target_fraction", OPT_FLOAT, None, "-",
+        "compressed_pack: solid fraction to compress to (give this or target_pressure).", _positive),
+    Key("initial", "target_pressure", OPT_FLOAT, None, "N/m",
+        "compressed_pack: static pressure (force per length in 2D, from the contact virial or the walls) "
+        "to compress to.", _positive),
+    Key("initial", "compress_frictionless", bool, True, "-",
+        "compressed_pack: compress with mu = 0 (the usual protocol for dense random states)."),
+    Key("initial", "relax_kinetic", OPT_FLOAT, None, "J",
+        "compressed_pack: relax until the kinetic energy per grain is below this "
+        "(default 1e-9 k_n <R>^2: grain speeds ~1e-4 omega_0 R)."),
+    Key("initial", "file", str, "", "-", "file: a snapshot file (.h5) or a checkpoint (.checkpoint.h5) to start from."),
+    Key("initial", "frame", int, -1, "-", "file: snapshot frame index (-1: the last; ignored for a checkpoint)."),
+    Key("initial", "reset_velocities", bool, False, "-",
+        "file: start at rest (velocities and spins zero); tangential springs always start empty."),
     # --- contact law (SPEC section 2)
     Key("contact", "k_n", FLOAT, 5e5, "N/m", "Normal spring stiffness.", _positive),
     Key("contact", "e_n", FLOAT, 0.8, "-", "Normal coefficient of restitution; sets C_n from the pair's reduced mass.",
@@ -147,6 +189,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("domain", "wall_velocity_bottom", FLOAT, -0.5, "m/s", "x velocity of the bottom wall."),
     Key("domain", "wall_velocity_top", FLOAT, 0.5, "m/s", "x velocity of the top wall."),
     Key("domain", "shear_rate", FLOAT, 1.0, "1/s", "lees_edwards: imposed shear rate gamma_dot."),
+    Key("domain", "gravity", list, [0.0, 0.0], "m/s^2", "Body acceleration [g_x, g_y] on every grain.", _vector2),
     # --- outputs (SPEC section 7)
     Key("output", "snapshot_every", OPT_FLOAT, None, "s", "Simulated time between snapshots (none: first and last only).",
         _positive),
@@ -290,9 +333,57 @@ def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
                 errors.append(err)
             else:
                 values[path] = float(v) if key.type in (FLOAT, OPT_FLOAT) and v is not None else v
+    if not errors:
+        errors = _cross_checks(values)
     if errors:
         raise SceneError(f"{source}: " + "; ".join(errors))
     return Scene(values, source)
+
+
+# densest packing of equal disks (hexagonal, pi/sqrt(12) = 0.9069); dense random 2D packs of
+# a size distribution jam near 0.84, and a solid fraction above 0.9 is reached only by
+# overlaps beyond the small-deformation limit
+MAX_TARGET_FRACTION = 0.9
+
+
+def _cross_checks(v: dict) -> list[str]:
+    """Checks between keys (each key's own range is checked by its Key row)."""
+    errors = []
+    dist = v["grains.distribution"]
+    need = {"uniform": ("radius_min", "radius_max"), "lognormal": ("radius_min", "radius_max", "median", "sigma"),
+            "bidisperse": ("bidisperse_radii",)}.get(dist, ())
+    missing = [f"grains.{k}" for k in need if v[f"grains.{k}"] is None]
+    if missing:
+        errors.append(f"grains.distribution = {dist!r} needs {', '.join(missing)}")
+    elif dist in ("uniform", "lognormal") and v["grains.radius_min"] >= v["grains.radius_max"]:
+        errors.append(f"grains.radius_min = {v['grains.radius_min']!r} must be below grains.radius_max = "
+                      f"{v['grains.radius_max']!r}")
+    elif dist == "lognormal":
+        lo, hi, med, sig = (v[f"grains.{k}"] for k in ("radius_min", "radius_max", "median", "sigma"))
+        cdf = [0.5 * math.erfc(-math.log(r / med) / (sig * math.sqrt(2.0))) for r in (lo, hi)]
+        if cdf[1] - cdf[0] < 1e-3:
+            errors.append(f"grains.median = {med!r} and grains.sigma = {sig!r} put {cdf[1] - cdf[0]:.1e} of the "
+                          f"lognormal in [grains.radius_min, grains.radius_max] = [{lo!r}, {hi!r}]; move the "
+                          "median inside the bounds or widen them")
+    kind = v["initial.kind"]
+    if kind == "compressed_pack":
+        targets = [k for k in ("target_fraction", "target_pressure") if v[f"initial.{k}"] is not None]
+        if len(targets) != 1:
+            errors.append("initial.kind = 'compressed_pack' needs exactly one of initial.target_fraction and "
+                          f"initial.target_pressure (given: {', '.join(targets) or 'neither'})")
+        frac = v["initial.target_fraction"]
+        if frac is not None and frac > MAX_TARGET_FRACTION:
+            errors.append(f"initial.target_fraction = {frac!r} is above what disks can reach without large overlaps "
+                          f"({MAX_TARGET_FRACTION}: the hexagonal packing is 0.907, dense random packs jam near "
+                          "0.84); lower it, or give initial.target_pressure")
+        if v["domain.y_boundary"] == "none":
+            errors.append("initial.kind = 'compressed_pack' needs domain.y_boundary = 'walls' or 'lees_edwards'")
+    if kind == "file" and not v["initial.file"]:
+        errors.append("initial.kind = 'file' needs initial.file (a snapshot .h5 or a .checkpoint.h5)")
+    if v["domain.y_boundary"] == "lees_edwards" and v["domain.gravity"][1] != 0:
+        errors.append(f"domain.gravity = {v['domain.gravity']!r} pulls in y, but Lees-Edwards boundaries have no "
+                      "floor (the grains would fall for ever); set g_y = 0 or use domain.y_boundary = 'walls'")
+    return errors
 
 
 def _check(key: Key, v) -> str | None:
