@@ -15,7 +15,7 @@ import numpy as np
 from .contact import law_from_scene
 from .physics import history
 from .physics.bundles import STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
-from .physics.ledger import accumulator
+from .physics.ledger import accumulator, body_force
 from .state import resized
 
 MEASURES = ("paper", "partner", "symmetric")
@@ -34,6 +34,8 @@ class ContactForces:
         self.n_points, self.slots = n_points, slots
         self._law_t = tuple(self.law)
         self.walls = scene["domain.y_boundary"] == "walls"
+        g_x, g_y = (float(x) for x in scene["domain.gravity"])
+        self.gravity = (g_x, g_y) if (g_x, g_y) != (0.0, 0.0) else None
         if self.dcdem:
             from .physics import dcdem
             from .physics.surface import point_table
@@ -107,6 +109,8 @@ class ContactForces:
                 # the energy of the springs of contacts that ended this step goes to the ledger in
                 # both the pair and the wall kernel (history.note_dropped)
                 self.kernel(self._rows, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
+            if self.gravity is not None:  # a body force, after the contacts: m g on each owned grain
+                body_force(n_own, g.vel, g.mass, *self.gravity, g.force, energy)
         old = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)
         g.set_history(new)
         self._spare_history = old  # cleared and reused as the next step's new lists

@@ -34,7 +34,7 @@ import numpy as np
 from .. import __version__
 from .collective import H5Set, id_blocks
 
-FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 3  # 3: the springs' weights (grains/history/weight)
+FORMAT, FORMAT_VERSION = "pdcdem-checkpoint", 4  # 3: the springs' weights (grains/history/weight); 4: the ledger's gravity row
 # checkpoint field -> (Grains attribute, per-grain shape, dtype)
 FIELDS = {
     "gid": ("gid", (), np.int64), "pos": ("pos", (2,), np.float64), "vel": ("vel", (2,), np.float64),

@@ -24,13 +24,15 @@ from numba import njit
 # of `fold`: the sum over steps of |wall power|, wall by wall. EN_SEAM_FOLD(_TOP): the kinetic
 # energy [J] the Lees-Edwards seam gave the grains folded through it this step (their x
 # velocity jumps by -+gamma_dot L_y), at the bottom and the top; EN_SEAM_IN only in the running
-# sums: the sum of its magnitudes.
+# sums: the sum of its magnitudes. EN_GRAVITY_POWER: the power [W] of the body force
+# (domain.gravity) on the owned grains, integrated over steps like the wall power.
 EN_SPRING, EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, \
-    EN_KINETIC, EN_WALL_POWER, EN_WALL_POWER_TOP, EN_WALL_IN, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, EN_SEAM_IN = range(13)
-ENERGY_TERMS = 13
+    EN_KINETIC, EN_WALL_POWER, EN_WALL_POWER_TOP, EN_WALL_IN, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, EN_SEAM_IN, \
+    EN_GRAVITY_POWER = range(14)
+ENERGY_TERMS = 14
 # the rows the books sum (energies) or integrate (powers) over steps (recorders/energy.py)
 SUMMED = (EN_DASHPOT_POWER, EN_STICK_LOSS, EN_FRICTION_WORK, EN_FRICTION_GAIN, EN_SPRINGS_DROPPED, EN_WALL_POWER,
-          EN_WALL_POWER_TOP, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP)
+          EN_WALL_POWER_TOP, EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, EN_GRAVITY_POWER)
 
 E_LOW = -1152            # weight of bin 0: below the smallest subnormal, 2^-1074 = 2^(-1127 + 53)
 BINS = 70                # up to 2^(32 * 70 - 1152) = 2^1088, above the largest double
@@ -152,6 +154,18 @@ def kinetic_energy(n, vel, spin, mass, inertia, acc):
     for a in range(n):
         exact_add(acc, EN_KINETIC, 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1])
                                           + inertia[a] * spin[a] * spin[a]))
+
+
+@njit(cache=True)
+def body_force(n, vel, mass, g_x, g_y, force, acc):
+    """force += m g on the first n grains, and the power of m g at their velocity now into
+    acc[EN_GRAVITY_POWER], exactly (so the books have the same bits on any rank count)."""
+    for a in range(n):
+        fx = mass[a] * g_x
+        fy = mass[a] * g_y
+        force[a, 0] += fx
+        force[a, 1] += fy
+        exact_add(acc, EN_GRAVITY_POWER, fx * vel[a, 0] + fy * vel[a, 1])
 
 
 @njit(inline="always")

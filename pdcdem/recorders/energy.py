@@ -1,12 +1,14 @@
 """Energy ledger of a run: where the energy went, and how well the books balance.
 
     E(t) = kinetic (translation + spin) + spring energy (normal and tangential springs)
-    E(t) - E(0) = W_walls - D_dashpots - D_friction + balance error
+    E(t) - E(0) = W_walls + W_gravity - D_dashpots - D_friction + balance error
 
 - W_walls: work of the boundaries on the grains: of the walls, the integral of -F_wall . u_wall
   (trapezoid rule); of a Lees-Edwards seam, the integral of F . du over the pairs across it
   (du = +-gamma_dot L_y, the velocity jump of the partner's copy) plus the kinetic energy the
   jump gives the grains folded through it.
+- W_gravity: work of the body force (domain.gravity), the integral of sum m g . v over the
+  grains (trapezoid rule, like the walls' power).
 - D_dashpots: integral of the normal dashpot power (F_n - k_n dx) v_n (= C_n v_n^2 unless the
   tensile force is clipped; trapezoid rule), plus what the tangential force of sticking
   contacts took from the relative motion and the spring did not keep (about C_t v_t^2 dt).
@@ -27,7 +29,7 @@ energies (physics/dcdem.py); the balance error is then the integration error plu
 of the DCDEM force that this energy does not account for, which does not go to zero with dt
 (the accuracy study shows both against dt).
 The relative error divides by E(0) plus the energy the walls have put in (the integral of
-|P_wall|, wall by wall).
+|P_wall|, wall by wall) plus |W_gravity|.
 
 The books are kept in exact integer sums (physics/ledger.py): each rank adds every step's
 terms to its running sums (`fold`), and the ranks' sums are reduced only at the rows the
@@ -42,14 +44,14 @@ import math
 
 import numpy as np
 
-from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WORK, EN_KINETIC, EN_SEAM_FOLD,
+from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_GRAVITY_POWER, EN_FRICTION_WORK, EN_KINETIC, EN_SEAM_FOLD,
                               EN_SEAM_FOLD_TOP, EN_SEAM_IN, EN_SPRING, EN_SPRINGS_DROPPED, EN_STICK_LOSS, EN_WALL_IN,
                               EN_WALL_POWER, EN_WALL_POWER_TOP, ENERGY_TERMS, accumulator, fold, kinetic_energy,
                               normalise, read_back)
 
 from .base import AtEnd, AtStart, FromStep, Periodic, Recorder
 
-COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "friction_gain",
+COLUMNS = ("time", "kinetic", "spring", "wall_work", "gravity_work", "dashpot", "friction", "friction_gain",
            "balance_error", "relative_error")
 
 
@@ -117,24 +119,26 @@ class EnergyLedger(Recorder):
         self.t0 = sim.t
         self.kinetic0, self.energy0 = now[EN_KINETIC], now[EN_KINETIC] + now[EN_SPRING]
         self.base_power = self._powers(now)
-        self.wall_work = self.wall_in = self.dashpot = self.friction = self.friction_gain = self.dropped = 0.0
+        self.wall_work = self.gravity_work = self.wall_in = self.dashpot = self.friction = self.friction_gain = self.dropped = 0.0
         self.current = (now[EN_KINETIC], now[EN_SPRING])
 
     @staticmethod
     def _powers(terms):
-        """(wall power, |wall power| wall by wall, dashpot power) of one step's terms."""
+        """(wall power, |wall power| wall by wall, dashpot power, gravity power) of one step's terms."""
         return (terms[EN_WALL_POWER] + terms[EN_WALL_POWER_TOP],
-                abs(terms[EN_WALL_POWER]) + abs(terms[EN_WALL_POWER_TOP]), terms[EN_DASHPOT_POWER])
+                abs(terms[EN_WALL_POWER]) + abs(terms[EN_WALL_POWER_TOP]), terms[EN_DASHPOT_POWER],
+                terms[EN_GRAVITY_POWER])
 
     def _read(self, sim):
         """The books at this step from the reduced sums (collective)."""
         now, run = self._reduced(sim)
         h = 0.5 * sim.dt
-        (w0, a0, d0), (w1, a1, d1) = self.base_power, self._powers(now)
+        (w0, a0, d0, g0), (w1, a1, d1, g1) = self.base_power, self._powers(now)
         # the boundaries' work: the walls' (or the Lees-Edwards seam's, through the pairs across
         # it) integrated power, and the energy the seam gave the grains folded through it
         self.wall_work = h * (w0 + 2.0 * (run[EN_WALL_POWER] + run[EN_WALL_POWER_TOP]) - w1) + \
             run[EN_SEAM_FOLD] + run[EN_SEAM_FOLD_TOP]
+        self.gravity_work = h * (g0 + 2.0 * run[EN_GRAVITY_POWER] - g1)
         self.wall_in = h * (a0 + 2.0 * run[EN_WALL_IN] - a1) + run[EN_SEAM_IN]
         self.dashpot = h * (d0 + 2.0 * run[EN_DASHPOT_POWER] - d1) + run[EN_STICK_LOSS]
         self.friction = run[EN_FRICTION_WORK] + run[EN_SPRINGS_DROPPED]
@@ -146,12 +150,12 @@ class EnergyLedger(Recorder):
     @property
     def balance_error(self) -> float:
         ke, spring = self.current
-        return ke + spring - self.energy0 - self.wall_work + self.dashpot + self.friction
+        return ke + spring - self.energy0 - self.wall_work - self.gravity_work + self.dashpot + self.friction
 
     @property
     def scale(self) -> float:
         """E(0) plus the energy the walls put in: what the error is relative to."""
-        s = abs(self.energy0) + self.wall_in
+        s = abs(self.energy0) + self.wall_in + abs(self.gravity_work)
         return s if s > 0.0 else 1.0
 
     @property
@@ -161,11 +165,11 @@ class EnergyLedger(Recorder):
     def _keep(self, sim):
         ke, spring = self.current
         err = self.balance_error
-        self.rows.append((sim.t, ke, spring, self.wall_work, self.dashpot, self.friction, self.friction_gain,
+        self.rows.append((sim.t, ke, spring, self.wall_work, self.gravity_work, self.dashpot, self.friction, self.friction_gain,
                           err, err / self.scale))
 
     # ---- restart
-    _SCALARS = ("t0", "kinetic0", "energy0", "wall_work", "wall_in", "dashpot", "friction", "friction_gain",
+    _SCALARS = ("t0", "kinetic0", "energy0", "wall_work", "gravity_work", "wall_in", "dashpot", "friction", "friction_gain",
                 "dropped", "max_relative_error")
 
     def state_for_checkpoint(self) -> dict:
@@ -200,7 +204,8 @@ class EnergyLedger(Recorder):
     def summary(self) -> dict:
         ke, spring = self.current
         return {"initial_energy": float(self.energy0), "final_energy": float(ke + spring),
-                "wall_work": float(self.wall_work), "dashpot_dissipation": float(self.dashpot),
+                "wall_work": float(self.wall_work), "gravity_work": float(self.gravity_work),
+                "dashpot_dissipation": float(self.dashpot),
                 "friction_dissipation": float(self.friction), "friction_gain": float(self.friction_gain),
                 "springs_dropped": float(self.dropped),
                 "balance_error": float(self.balance_error), "relative_error": float(self.relative_error),
