@@ -193,7 +193,8 @@ def check_no_overlap(pos, radius, length_x=None):
 class InitialState:
     """Grains to start from, global ids 0..N-1 in row order: positions pos (N, 2) [m],
     velocities vel (N, 2) [m/s], radii radius (N,) [m], and optionally angles angle (N,)
-    [rad] and spins spin (N,) [rad/s] (zero if omitted). Masses and moments of inertia follow
+    [rad] and spins spin (N,) [rad/s] (zero if omitted), and `info`, what made it (written to
+    the output's /parameters as prepared_<key> attributes). Masses and moments of inertia follow
     from the scene (grains.density, grains.mass_model). The arrays are taken as given:
     overlapping grains start pushing apart (the guards stop an overlap beyond
     guards.max_overlap_fraction)."""
@@ -202,6 +203,7 @@ class InitialState:
     radius: np.ndarray
     angle: np.ndarray | None = None
     spin: np.ndarray | None = None
+    info: dict | None = None  # how it was prepared (compressed_pack, file), stored in /parameters
 
     def __post_init__(self):
         self.pos = np.array(self.pos, np.float64, ndmin=2)
@@ -226,8 +228,56 @@ class InitialState:
             raise ValueError("InitialState: every radius must be > 0")
 
 
-def from_scene(s: Scene) -> InitialState:
-    """The initial state the scene declares (initial.kind), checked for overlaps."""
+def from_file(s: Scene) -> InitialState:
+    """initial.kind = "file": positions, velocities, angles, spins and radii of a frame of a
+    snapshot file or of a checkpoint (io/frames.py). Velocities and spins are zeroed with
+    initial.reset_velocities; the tangential springs always start empty (the new run's
+    contact law, cell or time step may differ from the old). Refused: a grain count other
+    than grains.count (when the scene states one), grains outside the cell."""
+    from .io.frames import FrameError, read_frame
+    try:
+        f = read_frame(s["initial.file"], s["initial.frame"])
+    except FrameError as e:
+        raise SceneError(f"{s.source}: {e}") from None
+    pos, vel, radius = f["pos"].copy(), f["vel"].copy(), f["radius"]
+    angle, spin = f["angle"], f["spin"].copy()
+    n = len(pos)
+    if s.is_stated("grains.count") and s["grains.count"] != n:
+        raise SceneError(f"{s.source}: initial.file {f['source']} holds {n} grains, but grains.count = "
+                         f"{s['grains.count']}; remove grains.count or start from a file of that many grains")
+    lx, ly, yb = s["domain.length_x"], s["domain.length_y"], s["domain.y_boundary"]
+    if yb != "none":
+        pos[:, 0] = np.mod(pos[:, 0], lx)  # periodic in x: the same grains, folded (exact inside the cell)
+        pos[pos[:, 0] >= lx, 0] = 0.0
+        low = pos[:, 1] - radius if yb == "walls" else pos[:, 1]
+        high = pos[:, 1] + radius if yb == "walls" else pos[:, 1]
+        bad = np.flatnonzero((low < 0.0) | (high > ly))
+        if len(bad):
+            k = bad[0]
+            raise SceneError(f"{s.source}: initial.file {f['source']}: {len(bad)} grains do not fit the cell of "
+                             f"domain.length_y = {ly} m ({yb}), e.g. grain {k} at y = {pos[k, 1]:.4g} m of radius "
+                             f"{radius[k]:.4g} m; enlarge domain.length_y or start from another file")
+        if 2.0 * radius.max() > lx:
+            raise SceneError(f"{s.source}: initial.file: the largest grain (radius {radius.max():.4g} m) is wider "
+                             f"than domain.length_x = {lx} m")
+    if s["initial.reset_velocities"]:
+        vel[:] = 0.0
+        spin[:] = 0.0
+    return InitialState(pos, vel, radius, angle, spin,
+                        info={"file": f["source"], "file_step": f["step"], "file_time": f["time"],
+                              "velocities_reset": bool(s["initial.reset_velocities"])})
+
+
+def from_scene(s: Scene, comm=None) -> InitialState:
+    """The initial state the scene declares (initial.kind), checked for overlaps. A
+    compressed pack is prepared by runs on the ranks of comm (collective)."""
+    kind = s["initial.kind"]
+    if kind == "file":
+        return from_file(s)
+    if kind == "compressed_pack":
+        from mpi4py import MPI
+        from .operations.compress import compressed_pack
+        return compressed_pack(s, comm or MPI.COMM_WORLD)
     if s["initial.kind"] == "impact_pair":
         if s["domain.y_boundary"] != "none":
             raise SceneError(f"{s.source}: initial.kind = 'impact_pair' needs domain.y_boundary = 'none'")

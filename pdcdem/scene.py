@@ -237,9 +237,14 @@ def _type_name(typ) -> str:
 class Scene:
     """A validated, immutable scene. Read values as `scene["contact.k_n"]` or `scene.contact.k_n`."""
 
-    def __init__(self, values: dict[str, Any], source: str):
+    def __init__(self, values: dict[str, Any], source: str, stated=frozenset()):
         object.__setattr__(self, "_values", dict(values))
         object.__setattr__(self, "source", source)
+        object.__setattr__(self, "_stated", frozenset(stated))
+
+    def is_stated(self, path: str) -> bool:
+        """Whether the scene file, an override or with_values gave the key (not its default)."""
+        return path in self._stated
 
     def __getitem__(self, path: str):
         return self._values[path]
@@ -275,7 +280,9 @@ class Scene:
         for key, v in changes.items():
             section, name = key.split("__", 1)
             table.setdefault(section, {})[name] = v
-        return from_dict(table, self.source)
+        out = from_dict(table, self.source)
+        object.__setattr__(out, "_stated", self._stated | {k.replace("__", ".", 1) for k in changes})
+        return out
 
     # derived quantities used across the code
     @property
@@ -310,6 +317,7 @@ RETIRED = {
 
 def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
     values = {k.path: k.default for k in SCHEMA}
+    stated = set()
     errors = []
     for section, sub in table.items():
         if section not in SECTIONS:
@@ -329,6 +337,7 @@ def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
                 errors.append(f"unknown key '{path}'; keys of [{section}]: {', '.join(near)}")
                 continue
             err = _check(key, v)
+            stated.add(path)
             if err:
                 errors.append(err)
             else:
@@ -337,7 +346,7 @@ def from_dict(table: dict[str, Any], source: str = "<dict>") -> Scene:
         errors = _cross_checks(values)
     if errors:
         raise SceneError(f"{source}: " + "; ".join(errors))
-    return Scene(values, source)
+    return Scene(values, source, stated)
 
 
 # densest packing of equal disks (hexagonal, pi/sqrt(12) = 0.9069); dense random 2D packs of

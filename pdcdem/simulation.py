@@ -125,7 +125,8 @@ class Simulation:
         self.forces = ContactForces(scene, self.n_points, self.slots)
         self.law = self.forces.law
 
-        start = initial if initial is not None else from_scene(scene)
+        start = initial if initial is not None else from_scene(scene, self.comm)
+        self.preparation = start.info  # what made the initial state (compressed_pack, file), or None
         pos, vel, radius = start.pos, start.vel, start.radius
         mass, inertia = grain_mass(scene, radius)
         self.dt, self.t_contact, self.dt_warning = timestep.choose(scene, self.law.k_t, self.law.ct_ratio, mass,

@@ -65,7 +65,9 @@ def run_parameters(sim, kind: str) -> dict:
     return {"scene_name": sim.scene["scene.name"], "scene_toml": sim.scene.to_toml(),
             "scene_source": sim.scene.source, "dt": sim.dt, "ranks": sim.strips.size, "writer": kind,
             "code_version": __version__, "h5py_version": h5py.__version__,
-            "hdf5_version": h5py.version.hdf5_version}
+            "hdf5_version": h5py.version.hdf5_version,
+            # how the initial state was prepared (initial.kind = compressed_pack, file)
+            **{f"prepared_{k}": v for k, v in (getattr(sim, "preparation", None) or {}).items()}}
 
 
 class Output:
