@@ -233,7 +233,8 @@ def from_file(s: Scene) -> InitialState:
     snapshot file or of a checkpoint (io/frames.py). Velocities and spins are zeroed with
     initial.reset_velocities; the tangential springs always start empty (the new run's
     contact law, cell or time step may differ from the old). Refused: a grain count other
-    than grains.count (when the scene states one), grains outside the cell."""
+    than grains.count (when the scene states one), grains outside the cell (centres outside
+    0 <= y <= length_y, or, with walls, pressed into a wall beyond guards.max_overlap_fraction)."""
     from .io.frames import FrameError, read_frame
     try:
         f = read_frame(s["initial.file"], s["initial.frame"])
@@ -249,8 +250,9 @@ def from_file(s: Scene) -> InitialState:
     if yb != "none":
         pos[:, 0] = np.mod(pos[:, 0], lx)  # periodic in x: the same grains, folded (exact inside the cell)
         pos[pos[:, 0] >= lx, 0] = 0.0
-        low = pos[:, 1] - radius if yb == "walls" else pos[:, 1]
-        high = pos[:, 1] + radius if yb == "walls" else pos[:, 1]
+        # with walls, a grain may press into a wall as far as the overlap guard allows
+        inside = radius * (1.0 - s["guards.max_overlap_fraction"]) if yb == "walls" else 0.0
+        low, high = pos[:, 1] - inside, pos[:, 1] + inside
         bad = np.flatnonzero((low < 0.0) | (high > ly))
         if len(bad):
             k = bad[0]

@@ -120,54 +120,48 @@ class _Stages:
 
 def _pressure_search(stages, drawn, pos, angle, s, target, threshold):
     """The radius factor whose relaxed state has the static pressure `target` (within
-    PRESSURE_TOLERANCE), by regula falsi with the Illinois rule on relaxed states, starting
-    at factor s (below the target while growing); the bracket is widened by GROWTH steps
-    while a relaxed end is on the wrong side. Returns (pos, angle, s, kinetic per grain)."""
+    PRESSURE_TOLERANCE), starting at factor s (below the target while growing): the radii
+    grow by GROWTH steps, each relaxed, until a relaxed state passes the target; then regula
+    falsi (Illinois rule) on P(s), every trial relaxed from the state above the target. A
+    jammed pack decompressed stays on its jammed branch, where P(s) is nearly linear; a
+    trial started from a looser state could find another configuration, and P(s) of a small
+    pack jumps between them. Returns (pos, angle, s, kinetic energy per grain)."""
     from ..scene import SceneError
 
     def relaxed(s, pos, angle):
         pos, angle, ke, wall_p = stages.run(pos, angle, drawn * s, None, threshold)
-        return s, stages.measure(pos, drawn * s, wall_p)["pressure"], pos, angle, ke
+        return dict(s=s, p=stages.measure(pos, drawn * s, wall_p)["pressure"], pos=pos, angle=angle, ke=ke)
 
-    ok = lambda pt: abs(pt[1] / target - 1.0) <= PRESSURE_TOLERANCE  # noqa: E731
-    lo = relaxed(s, pos, angle)
-    trials = 0
-    while lo[1] >= target and not ok(lo):  # relaxed above the target: step down
-        lo = relaxed(lo[0] / (1.0 + GROWTH), *lo[2:4])
+    ok = lambda pt: abs(pt["p"] / target - 1.0) <= PRESSURE_TOLERANCE  # noqa: E731
+    lo, trials = relaxed(s, pos, angle), 0
+    while lo["p"] >= target and not ok(lo) and trials < MAX_TRIALS:  # relaxed above the target: step down
+        lo = relaxed(lo["s"] / (1.0 + GROWTH), lo["pos"], lo["angle"])
         trials += 1
-    if ok(lo):
-        return lo[2], lo[3], lo[0], lo[4]
-    hi = relaxed(lo[0] * (1.0 + GROWTH), *lo[2:4])
-    while hi[1] < target and not ok(hi):  # step up until the relaxed state passes it
-        lo, hi = hi, relaxed(hi[0] * (1.0 + GROWTH), *hi[2:4])
+    hi = lo
+    while hi["p"] < target and not ok(hi) and trials < MAX_TRIALS:  # step up until a relaxed state passes it
+        lo, hi = hi, relaxed(hi["s"] * (1.0 + GROWTH), hi["pos"], hi["angle"])
         trials += 1
-        if trials > MAX_TRIALS:
-            break
-    side = 0
-    while not ok(hi) and trials <= MAX_TRIALS:
-        f_lo, f_hi = lo[1] - target, hi[1] - target
-        s_new = lo[0] + (hi[0] - lo[0]) * (-f_lo) / (f_hi - f_lo)
-        near = hi if abs(s_new - hi[0]) < abs(s_new - lo[0]) else lo
-        pt = relaxed(s_new, *near[2:4])
+    f_lo, f_hi, side = lo["p"] - target, hi["p"] - target, 0
+    while not ok(hi) and not ok(lo) and trials < MAX_TRIALS and f_lo < 0 < f_hi:
+        pt = relaxed(lo["s"] + (hi["s"] - lo["s"]) * -f_lo / (f_hi - f_lo), hi["pos"], hi["angle"])
         trials += 1
-        if ok(pt):
-            hi = pt
-            break
-        if pt[1] > target:
-            hi = pt
+        if pt["p"] > target:
+            hi, f_hi = pt, pt["p"] - target
             if side == 1:  # Illinois: the low end kept twice, halve its residual
-                lo = (lo[0], target + 0.5 * (lo[1] - target)) + lo[2:]
+                f_lo *= 0.5
             side = 1
         else:
-            lo = pt
+            lo, f_lo = pt, pt["p"] - target
             if side == -1:
-                hi = (hi[0], target + 0.5 * (hi[1] - target)) + hi[2:]
+                f_hi *= 0.5
             side = -1
-    if not ok(hi):
+    best = hi if ok(hi) else lo if ok(lo) else None
+    if best is None:
         raise SceneError(f"{stages.scene.source}: compressed_pack found no relaxed state within "
                          f"{PRESSURE_TOLERANCE:.0%} of initial.target_pressure = {target!r} N/m in {MAX_TRIALS} "
-                         "trials; lower initial.relax_kinetic")
-    return hi[2], hi[3], hi[0], hi[4]
+                         f"trials (closest: {lo['p']:.4g} and {hi['p']:.4g} N/m); a small pack jumps between "
+                         "configurations: use more grains, or initial.target_fraction")
+    return best["pos"], best["angle"], best["s"], best["ke"]
 
 
 def compressed_pack(scene, comm):
