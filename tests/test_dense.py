@@ -121,7 +121,7 @@ SMALL = dict(scene__method="dem", grains__distribution="uniform", grains__radius
              output__progress=False)
 
 
-def test_compression_to_a_target_fraction():
+def test_compression_to_a_target_fraction(tmp_path):
     s = load("lees_edwards_shear", initial__target_fraction=0.86, **SMALL)
     st = from_scene(s, SELF)
     info = st.info
@@ -131,9 +131,18 @@ def test_compression_to_a_target_fraction():
     assert st.radius.max() / st.radius.min() == pytest.approx(draw_radii(s).max() / draw_radii(s).min())
     assert info["coordination_no_rattlers"] > 4.0  # jammed: isostatic frictionless disks have Z = 4
     assert info["pressure"] > 0 and info["kinetic_per_grain"] < 1e-9 * 5e5 * np.mean(st.radius) ** 2
-    sim = Simulation(s, SELF, initial=st)  # it runs sheared, from this state
-    sim.run(50)
-    assert sim.stats is not None
+    sim = Simulation(s, SELF)  # the scene's own start prepares the same pack ...
+    assert np.array_equal(sim.global_rows()["pos"], st.pos)
+    from pdcdem import Output
+    out = Output.of(sim, tmp_path / "c.h5")  # ... and its numbers go to the output's /parameters
+    import h5py
+    with h5py.File(out.path) as f:
+        attrs = f["parameters"].attrs
+        assert attrs["prepared_solid_fraction"] == info["solid_fraction"]
+        assert attrs["prepared_coordination"] == info["coordination"]
+        assert attrs["prepared_pressure"] == info["pressure"]
+    sim.run(50)  # and runs sheared from it
+    assert sim.guard is not None and sim.step_count == 50
 
 
 def test_compression_to_a_target_pressure():

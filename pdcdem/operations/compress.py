@@ -19,6 +19,10 @@ Protocol (the usual one for dense random states, Lubachevsky-Stillinger-like but
    each trial relaxed, until within PRESSURE_TOLERANCE;
 4. relax until the kinetic energy per grain, RELAX_CHUNK steps after a quench (velocities
    and spins set to zero), is below initial.relax_kinetic.
+The stages run DEM contacts whatever scene.method: the static pressure k_n overlap of its
+linear spring is what the virial measure assumes, and DCDEM with the paper's candidate radius
+loses pairs pressed beyond ds (docs/model.md) and costs ~10x a DEM step; a DCDEM run starts
+from the prepared pack and settles to its own balance within a few contact durations.
 Every stage starts from the previous stage's state gathered on rank 0 and broadcast, so every
 rank builds the same stage and 1 and 2 ranks give the same bits.
 """
@@ -53,7 +57,7 @@ class _Stages:
         from ..scene import SceneError  # noqa: F401
         self.comm = comm
         walls = scene["domain.y_boundary"] == "walls"
-        changes = dict(domain__shear_rate=0.0, domain__wall_velocity_bottom=0.0, domain__wall_velocity_top=0.0,
+        changes = dict(scene__method="dem", domain__shear_rate=0.0, domain__wall_velocity_bottom=0.0, domain__wall_velocity_top=0.0,
                        domain__gravity=[0.0, 0.0], output__progress=False, initial__kind="random_pack",
                        initial__target_fraction=None, initial__target_pressure=None)
         if scene["initial.compress_frictionless"]:
