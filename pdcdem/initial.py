@@ -247,6 +247,12 @@ def from_file(s: Scene) -> InitialState:
         raise SceneError(f"{s.source}: initial.file {f['source']} holds {n} grains, but grains.count = "
                          f"{s['grains.count']}; remove grains.count or start from a file of that many grains")
     lx, ly, yb = s["domain.length_x"], s["domain.length_y"], s["domain.y_boundary"]
+    offset = _lees_edwards_offset(f)
+    if yb == "lees_edwards" and offset != 0.0:
+        raise SceneError(f"{s.source}: initial.file {f['source']} was written with the Lees-Edwards images "
+                         f"shifted by {offset:.4g} m in x (t = {f['time']:.4g} s); a new run starts with no shift, "
+                         "so grains across the y seam would overlap: start from a frame of an unsheared run "
+                         "(e.g. a compressed_pack's first frame) or use domain.y_boundary = 'walls'")
     if yb != "none":
         pos[:, 0] = np.mod(pos[:, 0], lx)  # periodic in x: the same grains, folded (exact inside the cell)
         pos[pos[:, 0] >= lx, 0] = 0.0
@@ -268,6 +274,19 @@ def from_file(s: Scene) -> InitialState:
     return InitialState(pos, vel, radius, angle, spin,
                         info={"file": f["source"], "file_step": f["step"], "file_time": f["time"],
                               "velocities_reset": bool(s["initial.reset_velocities"])})
+
+
+def _lees_edwards_offset(frame: dict) -> float:
+    """The x shift [m] of the Lees-Edwards images in the run that wrote `frame` (0 if it had
+    none): gamma_dot L_y t, modulo L_x."""
+    import tomllib
+    if not frame.get("scene_toml"):
+        return 0.0
+    d = tomllib.loads(frame["scene_toml"]).get("domain", {})
+    if d.get("y_boundary") != "lees_edwards":
+        return 0.0
+    shift = float(d.get("shear_rate", 0.0)) * float(d.get("length_y", 1.0)) * frame["time"]
+    return float(np.mod(shift, float(d.get("length_x", 1.0))))
 
 
 def from_scene(s: Scene, comm=None) -> InitialState:

@@ -200,3 +200,18 @@ def test_a_file_start_reproduces_the_frame(tmp_path):
         Simulation(b.with_values(initial__frame=7), SELF)
     with pytest.raises(SceneError, match="does not exist"):
         Simulation(b.with_values(initial__file=str(tmp_path / "none.h5")), SELF)
+
+
+def test_a_file_start_refuses_a_sheared_lees_edwards_frame(tmp_path):
+    from pdcdem import Output
+    from pdcdem.recorders import Snapshots
+    s = load("lees_edwards_shear", scene__method="dem", grains__count=40, domain__length_x=0.4, domain__length_y=0.4,
+             output__progress=False)
+    sim = Simulation(s, SELF)
+    sim.add_recorder(Snapshots(Output.of(sim, tmp_path / "le.h5"), None))
+    sim.run(20)
+    b = s.with_values(initial__kind="file", initial__file=str(tmp_path / "le.h5"))
+    with pytest.raises(SceneError, match="Lees-Edwards images shifted by"):
+        Simulation(b, SELF)
+    first = Simulation(b.with_values(initial__frame=0), SELF)  # t = 0: no shift yet
+    assert first.preparation["file_step"] == 0

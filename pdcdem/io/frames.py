@@ -18,7 +18,8 @@ class FrameError(ValueError):
 
 
 def read_frame(path, frame: int = -1) -> dict:
-    """{pos, vel, angle, spin, radius (global-id order), step, time, source} of frame `frame`
+    """{pos, vel, angle, spin, radius (global-id order), step, time, source, scene_toml (of the
+    run that wrote it)} of frame `frame`
     (python index, -1 the last) of a snapshot file, or of a checkpoint (its one state;
     `frame` is not used)."""
     path = Path(path)
@@ -40,7 +41,8 @@ def read_frame(path, frame: int = -1) -> dict:
             raise FrameError(f"initial.file: {e}") from None
         g = ck.grains
         return {"pos": g["pos"], "vel": g["vel"], "angle": g["angle"], "spin": g["spin"], "radius": g["radius"],
-                "step": ck.step, "time": ck.time, "source": f"{path} (checkpoint at step {ck.step})"}
+                "step": ck.step, "time": ck.time, "source": f"{path} (checkpoint at step {ck.step})",
+                "scene_toml": ck.scene_toml}
     with h5py.File(path, "r") as f:
         n_frames = f[f"{GRAINS}/position/value"].shape[0]
         if not -n_frames <= frame < n_frames:
@@ -51,4 +53,5 @@ def read_frame(path, frame: int = -1) -> dict:
         out["step"] = int(f[f"{GRAINS}/position/step"][k])
         out["time"] = float(f[f"{GRAINS}/position/time"][k])
         out["source"] = f"{path} (frame {k}, step {out['step']})"
+        out["scene_toml"] = str(f["parameters"].attrs.get("scene_toml", ""))
     return out
