@@ -16,7 +16,7 @@ from .contact import law_from_scene
 from .contact.law import law_array
 from .physics import history
 from .physics.bundles import LOG_WIDTH, STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
-from .physics.ledger import accumulator
+from .physics.ledger import accumulator, body_force
 from .state import resized
 
 assert Sums._fields == ("force", "torque", "contact_points", "point_force", "point_alpha", "wall_force", "stats",
@@ -39,6 +39,8 @@ class ContactForces:
         self.n_points, self.slots = n_points, slots
         self._law_t = law_array(self.law)
         self.walls = scene["domain.y_boundary"] == "walls"
+        g_x, g_y = (float(x) for x in scene["domain.gravity"])
+        self.gravity = (g_x, g_y) if (g_x, g_y) != (0.0, 0.0) else None
         if self.dcdem:
             from .physics import dcdem
             from .physics.surface import point_table
@@ -119,6 +121,8 @@ class ContactForces:
                 # the energy of the springs of contacts that ended this step goes to the ledger in
                 # both the pair and the wall kernel (history.note_dropped)
                 self.kernel(self._rows, self._lists, *self._walls, self._law_t, old_t, new, dt_hist, sums)
+            if self.gravity is not None:  # a body force, after the contacts: m g on each owned grain
+                body_force(n_own, g.vel, g.mass, *self.gravity, g.force, energy)
             if len(log[0]):
                 self.log, self.log_count, self.log_step = log[0], int(log[1][0]), sim.step_count
         if not n_own and self._wants_log(sim):  # no grains here: an empty log of this step
