@@ -104,7 +104,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("initial", "fluctuation", FLOAT, 0.0, "m/s",
         "random_pack: standard deviation of a seeded random velocity added to each component.",
         _non_negative),
-    # --- contact law (SPEC section 2)
+    # --- contact law (docs/model.md 2)
     Key("contact", "k_n", FLOAT, 5e5, "N/m", "Normal spring stiffness.", _positive),
     Key("contact", "e_n", FLOAT, 0.8, "-", "Normal coefficient of restitution; sets C_n from the pair's reduced mass.",
         _unit_interval),
@@ -116,7 +116,7 @@ SCHEMA: tuple[Key, ...] = (
         "C_t / C_n (default sqrt(k_t/k_n)).", _non_negative),
     Key("contact", "clip_tensile", bool, False, "-",
         "Clip the normal force at 0 so the dashpot never pulls (raises e_n above the set value)."),
-    # --- distributed contacts (SPEC section 3)
+    # --- distributed contacts (docs/model.md 4)
     Key("dcdem", "points", int, 90, "-", "Number of surface points Np per grain.", _at_least(3)),
     Key("dcdem", "weight_exponent", FLOAT, 4.0, "-",
         "Exponent q of the weight alpha = (|n_A.n_B| dx)^q (paper eq. 4: q = 4).", _positive),
@@ -130,7 +130,7 @@ SCHEMA: tuple[Key, ...] = (
         "Replace each pair force by the mean of F_AB and -F_BA (off: the paper's asymmetric forces)."),
     Key("dcdem", "history_slots", int, 96, "-",
         "Tangential springs kept per grain (one per contacting point and partner).", _at_least(1)),
-    # --- time integration (SPEC section 4)
+    # --- time integration (docs/model.md 7-8)
     Key("time", "integrator", str, "velocity_verlet", "-", "Time integrator.",
         choices=("velocity_verlet", "semi_implicit_euler")),
     Key("time", "steps_per_collision", FLOAT, 15.0, "-",
@@ -138,7 +138,7 @@ SCHEMA: tuple[Key, ...] = (
         _at_least(1)),
     Key("time", "dt", OPT_FLOAT, None, "s", "Explicit time step (overrides steps_per_collision).", _positive),
     Key("time", "t_end", FLOAT, 1.0, "s", "Simulated end time.", _positive),
-    # --- domain and boundaries (SPEC section 5)
+    # --- domain and boundaries (docs/model.md 6)
     Key("domain", "length_x", FLOAT, 1.0, "m", "Periodic length of the cell in x (random_pack).", _positive),
     Key("domain", "length_y", FLOAT, 1.0, "m", "Height of the cell in y (random_pack).", _positive),
     Key("domain", "y_boundary", str, "walls", "-",
@@ -147,7 +147,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("domain", "wall_velocity_bottom", FLOAT, -0.5, "m/s", "x velocity of the bottom wall."),
     Key("domain", "wall_velocity_top", FLOAT, 0.5, "m/s", "x velocity of the top wall."),
     Key("domain", "shear_rate", FLOAT, 1.0, "1/s", "lees_edwards: imposed shear rate gamma_dot."),
-    # --- outputs (SPEC section 7)
+    # --- outputs (docs/output.md)
     Key("output", "snapshot_every", OPT_FLOAT, None, "s", "Simulated time between snapshots (none: first and last only).",
         _positive),
     Key("output", "profiles", bool, False, "-", "Write binned y-profiles (velocity, temperature, solid fraction, spin)."),

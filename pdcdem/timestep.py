@@ -1,6 +1,6 @@
 """The time step's explicit stability limit, from the code's own one-step map.
 
-SPEC 4's 2/omega_0 (omega_0 = sqrt(k_n/m*)) counts one normal spring. docs/stability
+The textbook limit 2/omega_0 (omega_0 = sqrt(k_n/m*)) counts one normal spring. docs/stability
 measured blow-ups well below it: a sticking contact's tangential spring acts on the spin
 (lever R, J = m R^2/2), a mode about 1.6x faster than the normal one at the default k_t;
 velocity Verlet feeds its dashpots and springs a predicted velocity, which lowers its limit
@@ -147,7 +147,7 @@ def linear_limit(sys_: dict, integrator: str, lo: float, hi: float, rho: float =
 
 
 def _span(k_n: float, mass: float) -> tuple[float, float]:
-    """A dt bracket for the bisection: 2% to 3x the pair limit 2/omega_0 of SPEC 4."""
+    """A dt bracket for the bisection: 2% to 3x the textbook pair limit 2/omega_0 (docs/model.md 8)."""
     pair_limit = 2.0 / math.sqrt(k_n / (0.5 * mass))
     return 0.02 * pair_limit, 3.0 * pair_limit
 

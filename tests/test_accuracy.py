@@ -55,7 +55,7 @@ def test_semi_implicit_euler_is_first_order():
 
 
 def test_dcdem_error_against_dem_is_set_by_the_model_not_dt():
-    """At Np = 300, q = 4 the contact is ~5% longer than DEM's at any dt (SPEC 3.9 softening)."""
+    """At Np = 300, q = 4 the contact is ~5% longer than DEM's at any dt (the softening of docs/model.md 4)."""
     e = errors("dcdem", "velocity_verlet", [50, 400], points=300, q=4.0)
     assert 0.03 < e[0]["contact_time"] < 0.07
     assert e[1]["contact_time"] == pytest.approx(e[0]["contact_time"], rel=0.05)

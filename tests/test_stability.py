@@ -49,7 +49,7 @@ def test_measured_blow_up_matches_the_linear_stability_of_the_scheme(mu, e_n, in
 def test_the_code_refuses_a_dt_that_a_lasting_sticking_contact_cannot_take(integrator):
     """The refusal (pdcdem/timestep.py: DT_SAFETY of the linear limit of two grains in sticking
     contact) sits below the blow-up of a sticking grain between walls, which the runs follow
-    (test above); SPEC 4's 0.5 * 2/omega_0 let it through at 1.6x its blow-up dt with VV. The
+    (test above); the textbook 0.5 * 2/omega_0 let it through at 1.6x its blow-up dt with VV. The
     warning threshold sits below the blow-up of a sticking hexagonal pack."""
     from pdcdem import timestep as T
     from pdcdem.scene import SceneError

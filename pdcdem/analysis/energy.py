@@ -8,7 +8,7 @@
   tensile force is clipped; trapezoid rule), plus what the tangential force of sticking
   contacts took from the relative motion and the spring did not keep (about C_t v_t^2 dt).
 - D_friction: the same tangential loss for sliding contacts, -F_t v_t dt - k_t d(xi^2)/2:
-  the slip work mu|F_n||v_t| dt. A reset to the Coulomb limit (SPEC 2: xi = +-mu|F_n|/k_t)
+  the slip work mu|F_n||v_t| dt. A reset to the Coulomb limit (docs/model.md 2: xi = +-mu|F_n|/k_t)
   can also *load* a spring beyond its stick displacement, when the tangential dashpot pushes
   the trial force over the cap: that energy comes from nowhere. It stays in D_friction as a
   negative term and is reported on its own (`friction_gain`), not hidden.

@@ -1,4 +1,4 @@
-"""Impact diagnostics of a two-grain collision (paper Figs. 7-10, 14; SPEC section 7).
+"""Impact diagnostics of a two-grain collision (paper Figs. 7-10, 14; docs/model.md).
 
 Forces are those on grain 2 (gid 1), split along the line of centres: n points from grain 2
 towards grain 1, F_n = -F.n (> 0 pushes the grains apart), F_t = F.t with t = (-n_y, n_x).

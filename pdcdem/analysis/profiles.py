@@ -1,4 +1,4 @@
-"""Binned profiles across y (paper Fig. 13; SPEC section 7), time-averaged over a window.
+"""Binned profiles across y (paper Fig. 13; docs/output.md), time-averaged over a window.
 
 Bins: `output.profile_bins` equal strips of the cell height [0, L_y], each the full periodic
 length L_x wide. A grain counts in a bin with the exact area of its disk inside the bin

@@ -57,7 +57,7 @@ NOMINAL_ORDER = {"velocity_verlet": 2, "semi_implicit_euler": 1}
 
 # ------------------------------------------------------------------ analytic references
 def linear_impact(k_n: float, e_n: float, m_eff: float, v0: float) -> dict:
-    """Exact linear spring-dashpot impact (SPEC 2): restitution, contact time and peak force
+    """Exact linear spring-dashpot impact (docs/model.md 2): restitution, contact time and peak force
     F = k x + c x' of x = v0/w_d exp(-zeta w0 t) sin(w_d t), maximised numerically."""
     from ..physics.law import damping_beta
     beta = damping_beta(e_n)
@@ -714,7 +714,7 @@ def _ledger_section(res: dict, plan: Plan, out: Path, plt) -> str:
     text.append(" For DEM this is the time-integration error of the paper's 15 steps per collision; it is second "
                 "order in dt (tests/test_energy.py: the 1 s shear cell's error falls 4x from 15 to 30 steps per "
                 "collision).\n")
-    text.append("\n`friction gain` is energy that the SPEC's slip reset (xi = +-mu|F_n|/k_t) put *into* tangential "
+    text.append("\n`friction gain` is energy that the slip reset (xi = +-mu|F_n|/k_t) put *into* tangential "
                 "springs when the tangential dashpot pushed the trial force over the Coulomb cap while the spring was "
                 "less loaded than the cap: energy from nowhere, kept in the books (as negative friction work) and shown "
                 "here rather than hidden.\n")

@@ -9,7 +9,7 @@
   run at a bisected dt until the kinetic energy grows 100-fold or the guard stops them. The measured
   blow-up dt is compared with the linear stability limit of the very scheme the code runs
   (spectral radius of its one-step map for the linearised contact springs and dashpots),
-  with the pair limit 2/omega_0 of SPEC 4 and with the code's refusal threshold.
+  with the textbook pair limit 2/omega_0 and with the code's refusal threshold.
 - Extreme cases: each must end physical or with a named refusal, never NaN or a hang.
 - Guard cost: step time with the guards against the same run whose guard only reduces the
   statistics the progress line needs and the rebuild test's displacement (median of
@@ -228,7 +228,7 @@ def critical_cases(quick: bool):
     k_n = s0["contact.k_n"]
     k_t = k_n * 2 * (1 - s0["contact.poisson"]) / (2 - s0["contact.poisson"])
     m, inertia = disk_mass(R)
-    pair_limit = 2.0 / math.sqrt(k_n / (m / 2))  # SPEC 4: the lightest pair of two grains
+    pair_limit = 2.0 / math.sqrt(k_n / (m / 2))  # the textbook limit of the lightest pair of two grains
     for label, cfg, mu in cases:
         n_grains = len(cfg["pos"])
         for e_n in ((1.0, 0.8) if not quick else (0.8,)):
@@ -617,7 +617,7 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
              "run at a 4x smaller dt (10x for DCDEM, whose pack built from the DEM equilibrium is not at rest), or a "
              "guard stops it. *Linear limit*: the dt where the spectral radius of the code's own one-step map "
              "(VV with the predicted dashpot velocity, or SIE) for the linearised springs and dashpots passes 1. "
-             "*Pair limit*: SPEC 4's 2/omega_0 = 2/sqrt(k_n/m*) for two grains. *Refusal*: the largest dt the code "
+             "*Pair limit*: the textbook 2/omega_0 = 2/sqrt(k_n/m*) for two grains. *Refusal*: the largest dt the code "
              f"accepts (`pdcdem/timestep.py`), DT_SAFETY = {timestep.DT_SAFETY} of the linear limit of two grains in "
              "contact, sticking when mu > 0 (a scene with walls or more than two grains, where contacts last). "
              f"*Warning*: the dt above which a scene of more than two grains is warned, DT_SAFETY of the linear limit "
@@ -648,7 +648,7 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
                      "the lower edge; the code neither refuses nor warns it. "
                      for c in res["critical"] if "dcdem" in c["measured"]
                      and c["measured"]["dcdem"] < 0.5 * c["measured"]["dem"]) +
-             "SPEC 4's pair limit counts one normal spring; a grain with several contacts, and above all the "
+             "The textbook pair limit counts one normal spring; a grain with several contacts, and above all the "
              "tangential springs acting on the spin (J = m R^2/2, lever R: the rotational mode of a sticking contact "
              "is faster than its normal mode), have higher frequencies, and velocity Verlet integrates the tangential "
              "springs with its predicted velocity (xi += v_pred dt), which the linear analysis shows lowers its limit "
