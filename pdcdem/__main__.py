@@ -2,7 +2,7 @@
 
     python -m pdcdem                          run the default scene (short shear cell)
     python -m pdcdem run SCENE [--set k=v]... [-o OUT] [--restart OUT/SCENE.checkpoint.h5]
-    python -m pdcdem plot OUT/SCENE.h5 [--movie]
+    python -m pdcdem plot OUT/SCENE.h5 [B.h5 ...] [--movie] [--windows K|T0:T1|all]
     python -m pdcdem scenes [--keys [--markdown]]
     python -m pdcdem info
     python -m pdcdem study {paper,...} [ARGS]    e.g. study paper --quick -> docs/paper/
@@ -36,9 +36,14 @@ def _parser(studies: bool = False) -> argparse.ArgumentParser:
     run.add_argument("--restart", type=Path, default=None, metavar="FILE",
                      help="continue from a checkpoint (OUT/SCENE.checkpoint.h5), appending to its snapshot file")
     plot = sub.add_parser("plot", help="PNG figures (snapshot, profiles, impact forces) of an output file")
-    plot.add_argument("file", type=Path, help="an output file, e.g. out/shear_cell/shear_cell.h5")
+    plot.add_argument("file", type=Path, nargs="+",
+                      help="output files, e.g. out/shear_cell/shear_cell.h5; two or more (DEM and DCDEM) are "
+                           "also drawn together on common axes")
     plot.add_argument("-o", "--out", type=Path, default=None, help="folder for the figures (default: the file's)")
     plot.add_argument("--movie", action="store_true", help="also an animation of the snapshots (GIF; MP4 with ffmpeg)")
+    plot.add_argument("--windows", default=None, metavar="K|T0:T1|all",
+                      help="profile windows to average: the last K complete windows, those ending between T0 and "
+                           "T1 s, or all (default: the complete windows of the second half of the run)")
     scenes = sub.add_parser("scenes", help="list the built-in scenes, or every scene key")
     scenes.add_argument("--keys", action="store_true", help="list every scene key with unit, default, meaning")
     scenes.add_argument("--markdown", action="store_true", help="with --keys: as the docs/scene-keys.md page")
@@ -94,10 +99,10 @@ def prepare_run(args, comm) -> SimpleNamespace:
 
 def write_energy(run):
     """Collective: the energy ledger's time series and summary -> /observables/energy."""
-    from .analysis.energy import __doc__ as definition
+    from .analysis.energy import UNITS, __doc__ as definition
     ledger, rank0 = run.sim.ledger, run.sim.strips.rank == 0
     run.output.observable("energy", ledger.series() if rank0 else None,
-                          dict(ledger.summary(), definition=definition) if rank0 else None)
+                          dict(ledger.summary(), definition=definition) if rank0 else None, units=UNITS)
 
 
 def finish_run(run):
@@ -176,8 +181,8 @@ def cmd_run(args, comm) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plot import plot_file
-    for path in plot_file(args.file, out_dir=args.out, movie=args.movie):
+    from .plot import plot_files
+    for path in plot_files(args.file, out_dir=args.out, movie=args.movie, windows=args.windows):
         print(f"wrote {path}")
     return 0
 

@@ -45,6 +45,8 @@ from ..physics.ledger import (EN_DASHPOT_POWER, EN_FRICTION_GAIN, EN_FRICTION_WO
 
 COLUMNS = ("time", "kinetic", "spring", "wall_work", "dashpot", "friction", "friction_gain",
            "balance_error", "relative_error")
+# the unit of each column, written as the `unit` attribute of its dataset in /observables/energy
+UNITS = dict.fromkeys(COLUMNS, "J") | {"time": "s", "relative_error": "1"}
 
 
 class EnergyLedger:

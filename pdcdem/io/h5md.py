@@ -199,9 +199,10 @@ class Output:
                 h.attrs(group, attrs or {})
 
     # ---- rank-0 results at the end (impact diagnostics)
-    def observable(self, name: str, data: dict | None, attrs: dict | None = None):
+    def observable(self, name: str, data: dict | None, attrs: dict | None = None, units: dict | None = None):
         """Collective: rank 0 writes `data` (others pass None) with serial h5py, after all
-        collective opens have closed; every rank returns once the file is whole again."""
+        collective opens have closed; every rank returns once the file is whole again.
+        `units`: a `unit` attribute for the datasets it names."""
         if self.rank == 0 and data is not None:
             with h5py.File(self.path, "a") as f:
                 obs = f.require_group("observables")
@@ -210,6 +211,8 @@ class Output:
                 group = obs.create_group(name)
                 for key, value in data.items():
                     group.create_dataset(key, data=np.asarray(value))
+                    if units and key in units:
+                        group[key].attrs["unit"] = units[key]
                 for key, value in (attrs or {}).items():
                     group.attrs[key] = value
         self.file.sync()
