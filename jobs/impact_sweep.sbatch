@@ -14,13 +14,14 @@
 #   PDCDEM_OUT     output folder (default $ROOT/out/jobs/impact_sweep-<array job id>), one
 #                  subfolder per case: SCENE-dem, SCENE-dcdem-Np50, ...
 #   PDCDEM_SRUN_MPI, PDCDEM_PYTHON, PDCDEM_CACHE_DIR: see jobs/lib.sh and jobs/README.md
-# Two grains need one rank; more tasks only add halo traffic.
+# Two grains need one rank; more tasks only add halo traffic. An impact runs in about a second
+# (plus the numba warm-up, ~15 s with a cold cache): 10 minutes is ample.
 #
 #SBATCH --job-name=impact_sweep
 #SBATCH --array=0-6
 #SBATCH --ntasks=1
 #SBATCH --cpus-per-task=1
-#SBATCH --time=00:30:00
+#SBATCH --time=00:10:00
 #SBATCH --output=%x-%A_%a.out
 set -euo pipefail
 

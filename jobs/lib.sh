@@ -1,19 +1,36 @@
 # Shared by the pdcdem job scripts (sourced, after ROOT is set). Site settings: jobs/README.md.
 #
+#   PDCDEM_SITE       a shell file sourced first in every job: module loads and site variables
+#                     (default $ROOT/jobs/site.sh if it exists; untracked, see jobs/site.sh.example)
 #   PDCDEM_PYTHON     interpreter (default $ROOT/.venv/bin/python, the venv `./run setup` builds)
 #   PDCDEM_SRUN_MPI   srun --mpi= plugin: pmi2 for MPICH (default), pmix for Open MPI
 #   PDCDEM_CACHE_DIR  numba cache base (default $ROOT/.cache/numba, shared with ./run)
 
+die() { echo "pdcdem job: $*" >&2; exit 1; }
+log() { echo "pdcdem job [$(date '+%F %T')]: $*"; }
+
+# Site settings without editing tracked files: modules, launcher, paths.
+if [[ -n ${PDCDEM_SITE:-} ]]; then
+    [[ -f $PDCDEM_SITE ]] || die "PDCDEM_SITE=$PDCDEM_SITE: no such file"
+fi
+site="${PDCDEM_SITE:-$ROOT/jobs/site.sh}"
+if [[ -f $site ]]; then
+    set +u # module systems' scripts read unset variables
+    # shellcheck source=/dev/null
+    source "$site"
+    set -u
+    log "site settings: $site"
+fi
+
 PY="${PDCDEM_PYTHON:-$ROOT/.venv/bin/python}"
+# The pdcdem of this repository (the scripts' own), whatever the interpreter has installed.
+export PYTHONPATH="$ROOT${PYTHONPATH:+:$PYTHONPATH}"
 SRUN_MPI="${PDCDEM_SRUN_MPI:-pmi2}"
 # One thread per rank: the ranks already fill the cores.
 export OMP_NUM_THREADS=1 NUMBA_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1
 export PDCDEM_CACHE_DIR="${PDCDEM_CACHE_DIR:-$ROOT/.cache/numba}"
 # Newer Slurm no longer hands --cpus-per-task from sbatch to srun.
 export SRUN_CPUS_PER_TASK="${SLURM_CPUS_PER_TASK:-1}"
-
-die() { echo "pdcdem job: $*" >&2; exit 1; }
-log() { echo "pdcdem job [$(date '+%F %T')]: $*"; }
 
 [[ -x $PY ]] || die "no Python at $PY: run ./run setup in $ROOT first, or set PDCDEM_PYTHON"
 
