@@ -69,6 +69,35 @@ def test_pareto_front_and_order_helpers():
     assert A.observed_order(spc, 3.0 / spc**2, 10, 40) == pytest.approx(2.0)
 
 
+def _point(integ, spc, err, wall, q=0.0, method="dem", points=0):
+    p = A.Point("normal", method, integ, spc, points, q)
+    p.errors, p.walls = {"restitution": err}, [wall]
+    return p
+
+
+def test_recommendation_takes_only_configurations_robust_over_their_neighbours():
+    """An accidental zero crossing (tiny error at one dt, large at the neighbouring ones) is not
+    recommended; the sweep's ends cannot be bracketed; the cheapest robust point is."""
+    sie = [_point("semi_implicit_euler", s, e, w) for s, e, w in
+           ((5, 3e-2, 1.0), (10, 1e-5, 2.0), (20, 2e-2, 3.0), (50, 8e-3, 4.0), (100, 4e-3, 5.0))]
+    vv = [_point("velocity_verlet", s, e, w) for s, e, w in
+          ((5, 5e-2, 1.1), (10, 5e-3, 2.1), (20, 6e-4, 3.1), (50, 2e-4, 4.1), (100, 5e-5, 5.1))]
+    pts = sie + vv
+    # SIE at 10 steps per collision has the smallest error of all, but its neighbours do not
+    assert A.robust_error(sie[1], pts, "restitution") == pytest.approx(3e-2)
+    best, worst = A.recommend(pts, "restitution", "dem", 1e-3)
+    assert (best.integrator, best.spc, worst) == ("velocity_verlet", 50, pytest.approx(6e-4))
+    assert A.recommend(pts, "restitution", "dem", 1e-5) is None  # 100 is the end of the sweep
+    assert math.isnan(A.robust_error(vv[-1], pts, "restitution"))
+    # DCDEM: the neighbouring weight exponents count too
+    dc = [_point("velocity_verlet", s, e, 1.0 + s / 100, q=q, method="dcdem", points=90)
+          for q, errs in ((4.0, (1e-2, 1e-4, 1e-2)), (8.0, (1e-2, 5e-3, 1e-2))) for s, e in zip((10, 20, 50), errs)]
+    assert A.robust_error(dc[1], dc, "restitution") == pytest.approx(1e-2)
+    # generic-dt runs of the same configuration join its neighbourhood
+    phase = [_point("velocity_verlet", 50.5, 3e-3, 4.2)]
+    assert A.robust_error(vv[3], pts, "restitution", phase) == pytest.approx(3e-3)
+
+
 def test_quick_study_writes_a_report(tmp_path):
     plan = A.Plan(spc=(10, 40), points=(50,), q=(4,), integrators=A.INTEGRATORS, repeats=1, shear_spc=(10,),
                   shear_t=0.05, shear_repeats=1, long_t=0.05, ref_spc=400.0, order_dcdem=(50, 4.0),
@@ -76,6 +105,7 @@ def test_quick_study_writes_a_report(tmp_path):
     res = A.study(plan, log=lambda s: None)
     A.write_report(res, tmp_path, plan, "test", 1.0)
     text = (tmp_path / "README.md").read_text()
+    assert text.index("Summary: what to take away") < text.index("Reference answers")
     for heading in ("Reference answers", "Observed convergence orders", "Work-precision", "Pareto fronts",
                     "Recommendation", "Energy ledger", "load average"):
         assert heading in text

@@ -9,9 +9,8 @@ shared machine spreads over the points instead of biasing a few.
 
 Cases and references
 - normal impact (scene normal_impact, e_n = 0.8, mu = 0): restitution, contact time, peak
-  normal force against the analytic linear spring-dashpot solution (DEM), and against a
-  converged DEM run (4000 steps per collision, equal to the analytic values to ~1e-7) for
-  DCDEM, whose small-overlap limit is DEM.
+  normal force against the analytic linear spring-dashpot solution, for both methods (a
+  converged DEM run, 4000 steps per collision, equals it to ~1e-7: the report shows both).
 - full sliding impact (scene oblique_impact, theta = 50 deg, mu = 0.1, e_n = 1, k_n = 8e10 N/m
   so that the rigid limit holds to ~3e-4): spin omega R = 2 mu (1+e) (m*/m) v_n and the
   translational tangential velocity change mu (1+e) v_n (the analytic rigid limit).
@@ -330,9 +329,8 @@ def study(plan: Plan, log=print) -> dict:
         res["references"][f"{case}_dem_converged"] = dem_ref
         pts = impact_points(case, plan)
         timed_rounds(pts, lambda p: run_impact(case, p), plan.repeats, log)
-        for p in pts:
-            ref = exact if p.method == "dem" else dem_ref
-            p.errors = {k: abs(v / ref[k] - 1.0) for k, v in p.values.items()}
+        for p in pts:  # one reference for both methods: the analytic answer
+            p.errors = {k: abs(v / exact[k] - 1.0) for k, v in p.values.items()}
             if p.method == "dem" or (p.points, p.q) == plan.order_dcdem:
                 own = conv[(p.method, p.integrator)]
                 p.self_errors = {k: abs(v / own[k] - 1.0) for k, v in p.values.items()}
@@ -439,6 +437,7 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     out.mkdir(parents=True, exist_ok=True)
+    analytic_errors(res)
     rows = []
     for case, pts in res["impacts"].items():
         for p in pts:
@@ -462,6 +461,7 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
         w.writerows(rows)
 
     text = [header("Error against run time (work-precision)", command, res.get("load"))]
+    text.append(summary_section(res, plan))
     text.append(f"Study run time {elapsed / 60:.1f} min. Every number below comes from `results.csv` "
                 "(one row per run and quantity) written by the same command.\n\n")
     text.append("Sweep: method (DEM, DCDEM), integrator (velocity Verlet VV, semi-implicit Euler SIE), steps per "
@@ -477,10 +477,12 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
     for ref_ex, ref_dem in ((ex, dn), (sl, ds)):
         for k, v in ref_ex.items():
             text.append(f"| {QUANTITY_TEXT[k]} | {v:.8g} | {ref_dem[k]:.8g} | {abs(ref_dem[k] / v - 1):.1e} |\n")
-    text.append("\nDEM errors are against the analytic values; DCDEM errors against the converged DEM run (DCDEM's "
-                "small-overlap limit). The sliding case's rigid limit holds for DEM only up to the finite-stiffness "
-                f"difference in the last column ({abs(ds['spin'] / sl['spin'] - 1):.1e} in spin at k_n = 8e10 N/m): "
-                "that is the floor of the DEM sliding errors.\n\n")
+    text.append("\nEvery error in the work-precision diagrams, the fronts and the recommendation is against the analytic "
+                "value, for both methods: one reference, so that the two methods' errors compare (DCDEM's includes its "
+                "model error). The sliding case's rigid limit holds for a finite stiffness only up to the difference in "
+                f"the last column ({abs(ds['spin'] / sl['spin'] - 1):.1e} in spin at k_n = 8e10 N/m): that is the floor "
+                "of the sliding errors. The observed orders alone take each method against its own converged run, to "
+                "isolate the time integration.\n\n")
 
     # orders
     text.append("## Observed convergence orders in dt\n\nSlope of log(error) against log(dt), each method against "
@@ -527,6 +529,12 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
                 else:
                     ax.scatter(t[sel], e[sel], c=np.array(c) / 900.0, cmap="viridis", vmin=0, vmax=1, **kw)
         ax.plot(t[front], e[front], "r-", lw=1.2, label="Pareto front")
+        picks = {id(r[0]): r[0] for target in TARGETS for method in ("dem", "dcdem")
+                 if (r := recommend(pts, qty, method, target, _phase_points(res, case))) is not None}
+        if picks:
+            ax.scatter([p.wall for p in picks.values()], [max(p.errors[qty], 1e-16) for p in picks.values()],
+                       marker="*", s=150, facecolors="none", edgecolors="r", lw=1.2,
+                       label="robust choice (recommendation table)")
         if case == "shear":
             for method, ls in (("dem", ":"), ("dcdem", "--")):
                 ax.axhline(res["shear"][method]["floor"][qty], color="grey", ls=ls, lw=1,
@@ -553,23 +561,8 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
     text.append("### Runs stopped by the guard\n\n" + ("".join(f"- {p.label}: {p.note}\n" for p in stopped) or
                                                       "None: every point ran to its end.\n") + "\n")
 
-    # recommendation from the data
-    text.append("## Recommendation (from the measured fronts)\n\nCheapest configuration that reaches each target "
-                "error, per method (median wall time of one run on this machine):\n\n"
-                "| case | quantity | target | DEM | DCDEM |\n| --- | --- | --- | --- | --- |\n")
-    for case, qty in quantities:
-        pts = ([p for m in res["shear"].values() for p in m["points"]] if case == "shear" else res["impacts"][case])
-        for target in (1e-2, 1e-3, 1e-4):
-            cells = []
-            for method in ("dem", "dcdem"):
-                ok = [p for p in pts if p.method == method and p.errors[qty] <= target]
-                if ok:
-                    best = min(ok, key=lambda p: p.wall)
-                    cells.append(f"{best.label.split(' ', 2)[2]} ({best.wall * 1e3:.3g} ms)")
-                else:
-                    cells.append("not reached")
-            text.append(f"| {case} | {QUANTITY_TEXT[qty]} | {target:g} | {cells[0]} | {cells[1]} |\n")
-    text.append("\n")
+    # recommendation from the data: robust configurations only
+    text.append(_recommendation_section(res, quantities))
     text.append(_discussion(res, plan))
 
     # DCDEM model error against Np and q (at the finest swept dt, VV)
@@ -577,7 +570,7 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
     for case, pts in res["impacts"].items():
         spc = max(plan.spc)
         qtys = list(pts[0].errors)
-        text.append(f"**{case}** (error against converged DEM; spc = {spc:g})\n\n| Np | q | " +
+        text.append(f"**{case}** (error against the analytic answer; spc = {spc:g})\n\n| Np | q | " +
                     " | ".join(QUANTITY_TEXT[q] for q in qtys) + " |\n|" + " --- |" * (len(qtys) + 2) + "\n")
         for p in pts:
             if p.method == "dcdem" and p.spc == spc and p.integrator == "velocity_verlet":
@@ -592,6 +585,211 @@ def write_report(res: dict, out: Path, plan: Plan, command: str, elapsed: float)
                    "shear_floor": {m: v["floor"] for m, v in res["shear"].items()},
                    "long": {m: v["summary"] | {"wall": v["wall"], "dt": v["dt"], "steps": v["steps"]}
                             for m, v in res["long"].items()}}, f, indent=1, default=float)
+
+
+TARGETS = (1e-2, 1e-3, 1e-4)
+
+
+def analytic_errors(res: dict):
+    """Every impact point's error against the analytic answer (the one reference for both
+    methods), from its measured values: the report's errors do not depend on what the run
+    that made the numbers took as reference."""
+    refs = {"normal": res["references"]["normal_analytic"], "sliding": res["references"]["sliding_analytic"]}
+    for case, pts in res["impacts"].items():
+        for p in pts:
+            p.errors = {k: abs(v / refs[case][k] - 1.0) for k, v in p.values.items()}
+
+
+def neighbours(p, pts, phase_points=()) -> list | None:
+    """The sweep's configurations next to p: the same method, integrator (and Np) at the
+    neighbouring steps per collision on both sides, the neighbouring weight exponents q at the
+    same steps per collision (DCDEM), and p's own runs at generic dt (steps per collision
+    + 0.25, + 0.5) where the sweep has them. None when p is at an end of the steps-per-collision
+    sweep: its error cannot be bracketed there, so it is never recommended."""
+    same = [x for x in pts if (x.method, x.integrator, x.points) == (p.method, p.integrator, p.points)]
+    spcs = sorted({x.spc for x in same})
+    k = spcs.index(p.spc)
+    if k == 0 or k == len(spcs) - 1:
+        return None
+    near = [x for x in same if x.q == p.q and x.spc in (spcs[k - 1], spcs[k + 1])]
+    qs = sorted({x.q for x in same})
+    j = qs.index(p.q)
+    near += [x for x in same if x.spc == p.spc and x.q in qs[max(j - 1, 0):j + 2] and x.q != p.q]
+    near += [x for x in phase_points if (x.method, x.integrator, x.points, x.q) == (p.method, p.integrator, p.points, p.q)
+             and 0 < x.spc - p.spc < 1]
+    return near
+
+
+def robust_error(p, pts, qty, phase_points=()) -> float:
+    """The worst error of p and its neighbours (neighbours), nan at the ends of the sweep."""
+    near = neighbours(p, pts, phase_points)
+    if near is None:
+        return math.nan
+    errs = [p.errors[qty]] + [x.errors.get(qty, math.nan) if x.errors else math.nan for x in near]
+    return max(errs) if all(np.isfinite(errs)) else math.nan
+
+
+def recommend(pts, qty, method, target, phase_points=()):
+    """The cheapest configuration of `method` whose error stays below target over its
+    neighbourhood (robust_error): (point, worst error nearby) or None."""
+    ok = []
+    for p in pts:
+        if p.method != method or not np.isfinite(p.wall):
+            continue
+        worst = robust_error(p, pts, qty, phase_points)
+        if worst <= target:
+            ok.append((p.wall, p, worst))
+    if not ok:
+        return None
+    _, p, worst = min(ok, key=lambda x: x[0])
+    return p, worst
+
+
+def _points_of(res, case):
+    return [p for m in res["shear"].values() for p in m["points"]] if case == "shear" else res["impacts"][case]
+
+
+def _phase_points(res, case):
+    """The generic-dt runs (steps per collision + 0.25, + 0.5) of one case, with their errors
+    against the analytic answer."""
+    out = [x for x in res.get("phase_points", []) if x.case == case]
+    ref = res["references"].get(f"{case}_analytic")
+    for x in out:
+        if ref is not None and x.values:
+            x.errors = {k: abs(v / ref[k] - 1.0) for k, v in x.values.items()}
+    return out
+
+
+def _recommendation_section(res, quantities) -> str:
+    text = ["## Recommendation (robust configurations only)\n\n"
+            "For each target, the cheapest configuration (median wall time of one run on this machine) whose error "
+            "stays below the target **over its neighbourhood** of settings: at its own steps per collision and at the "
+            "neighbouring ones on both sides, at the neighbouring weight exponents q (DCDEM), and at generic dt "
+            "(+0.25, +0.5 steps per collision) where the sweep has those runs. A configuration at the end of the "
+            "steps-per-collision sweep cannot be bracketed and is not recommended. This rules out accidental zero "
+            "crossings of the error (e.g. semi-implicit Euler at 5 steps per collision looking better than velocity "
+            "Verlet at 50). Impacts: both methods against the analytic answer; shear cell: each method against its "
+            "own run at a 4x smaller dt than the finest point (the flow has no analytic answer, and DEM's and DCDEM's "
+            "flows differ by the model: this measures what dt does). In brackets: the run time and the worst error "
+            "over the neighbourhood.\n\n"
+            "| case | quantity | target | DEM | DCDEM |\n| --- | --- | --- | --- | --- |\n"]
+    for case, qty in quantities:
+        pts = _points_of(res, case)
+        phase = _phase_points(res, case)
+        for target in TARGETS:
+            cells = []
+            for method in ("dem", "dcdem"):
+                r = recommend(pts, qty, method, target, phase)
+                cells.append("not reached" if r is None else
+                             f"{r[0].label.split(' ', 2)[2]} ({r[0].wall * 1e3:.3g} ms; {r[1]:.1e})")
+            text.append(f"| {case} | {QUANTITY_TEXT[qty]} | {target:g} | {cells[0]} | {cells[1]} |\n")
+    text.append("\n")
+    return "".join(text)
+
+
+def _find(res, case, method, integ, spc, n=0, q=0.0):
+    for p in _points_of(res, case):
+        if (p.method, p.integrator, p.spc) == (method, integ, spc) and (method == "dem" or (p.points, p.q) == (n, q)):
+            return p
+    return None
+
+
+def summary_section(res: dict, plan: Plan) -> str:
+    """What to take away and what to do, computed from the measured numbers."""
+    lines = ["## Summary: what to take away\n\n"]
+    vv = "velocity_verlet"
+    if res["impacts"]:
+        n, q = plan.order_dcdem
+        fine = max(plan.spc)
+        d200 = _find(res, "normal", "dem", vv, 200) or _find(res, "normal", "dem", vv, fine)
+        lines.append(
+            f"- **DEM impacts are accurate at the scenes' {d200.spc:g} steps per collision**: restitution, contact time "
+            f"and peak force within {max(d200.errors.values()):.1e} of the analytic answer (velocity Verlet). "
+            + _cheapest_sentence(res, "normal", "restitution", "dem") + "\n")
+        a, b = _find(res, "normal", "dcdem", vv, 20, n, q), _find(res, "normal", "dcdem", vv, fine, n, q)
+        if a and b:
+            lines.append(
+                f"- **DCDEM's impact error is the model's, not dt's**: at Np = {n}, q = {q:g} the peak normal force is "
+                f"{a.errors['peak_force']:.1%} off the analytic answer at 20 steps per collision and "
+                f"{b.errors['peak_force']:.1%} at {fine:g}, the contact time {a.errors['contact_time']:.1%} and "
+                f"{b.errors['contact_time']:.1%}. A smaller dt does not help; Np and q decide it: "
+                + _np_q_range(res, "normal", "peak_force", fine) + " (table 'DCDEM error against Np and q').\n")
+        s = _find(res, "sliding", "dcdem", vv, fine, n, q)
+        if s:
+            lines.append(f"- In a fully sliding DCDEM impact the spin is {s.errors['spin']:.1%} off but the tangential "
+                         f"velocity change {s.errors['tangential_change']:.0%} (Np = {n}, q = {q:g}): the point normals "
+                         "tilt away from the line of centres (docs/model.md, known limits).\n")
+    for method, sh in res["shear"].items():
+        pts = sorted((p for p in sh["points"] if p.integrator == vv), key=lambda p: p.spc)
+        at15 = next((p for p in pts if p.spc == 15), None)
+        at30 = next((p for p in pts if p.spc == 30), None)
+        if at15 is None:
+            continue
+        ref_spc = sh["reference"].spc
+        cost = f", for {at30.wall / at15.wall:.1f}x the run time" if at30 and np.isfinite(at30.wall) else ""
+        lines.append(
+            f"- **Shear cell, {method.upper()}: at the default 15 steps per collision the temperature profile is about "
+            f"{at15.errors['temperature']:.0%} off** a run at {ref_spc:g} steps per collision (the velocity profile "
+            f"{at15.errors['velocity_x']:.2%}, the solid fraction {at15.errors['solid_fraction']:.1%}; the statistical "
+            f"floor of the comparison is {sh['floor']['temperature']:.1%} in temperature)"
+            + (f"; 30 steps per collision give {at30.errors['temperature']:.0%}{cost}" if at30 else "")
+            + ". For temperatures to a few percent, raise `time.steps_per_collision`.\n")
+    sh = res["shear"].get("dem")
+    if sh:
+        v15 = next((p for p in sh["points"] if p.spc == 15 and p.integrator == vv), None)
+        s15 = next((p for p in sh["points"] if p.spc == 15 and p.integrator == "semi_implicit_euler"), None)
+        if v15 and s15 and s15.errors["temperature"] < v15.errors["temperature"]:
+            lines.append(f"- In the DEM shear cell semi-implicit Euler's temperature profile at 15 steps per collision "
+                         f"is closer to the fine-dt velocity-Verlet reference ({s15.errors['temperature']:.1%}) than "
+                         f"velocity Verlet's own ({v15.errors['temperature']:.1%}): at this dt the two integrators' "
+                         "errors in the flow differ; neither is converged.\n")
+    dem100 = _find(res, "normal", "dem", vv, 100) if res["impacts"] else None
+    sie100 = _find(res, "normal", "dem", "semi_implicit_euler", 100) if res["impacts"] else None
+    if dem100 and sie100:
+        lines.append(f"- **Keep velocity Verlet** (the default): at 100 steps per collision its restitution error is "
+                     f"{dem100.errors['restitution']:.1e} against semi-implicit Euler's {sie100.errors['restitution']:.1e}, "
+                     f"at the same cost per step ({dem100.wall / dem100.steps * 1e6:.0f} and "
+                     f"{sie100.wall / sie100.steps * 1e6:.0f} us here).\n")
+    if res["long"]:
+        parts = []
+        for method, lg in res["long"].items():
+            sm = lg["summary"]
+            diss = sm["dashpot_dissipation"] + sm["friction_dissipation"]
+            parts.append(f"{method.upper()} {abs(sm['balance_error']) / diss:.1%}")
+        dc = _find(res, "normal", "dcdem", vv, max(plan.spc), *plan.order_dcdem) if res["impacts"] else None
+        lines.append(f"- **Energy books**: after {plan.long_t:g} s of shear cell the balance error is "
+                     f"{' and '.join(parts)} of the energy dissipated. DEM's error is the integration error and falls "
+                     "with dt; DCDEM's force is not the gradient of an energy, so its balance error during a contact does "
+                     "not"
+                     + (f" ({dc.ledger['max_relative_error']:.1%} in the normal impact at {dc.spc:g} steps per collision)"
+                        if dc else "") + ": do not read it as an integration error.\n")
+    lines.append("\nWhat to do: the table 'Recommendation' below gives, per target error, the cheapest configuration "
+                 "that stays below it over neighbouring settings. Developer detail (references, orders, fronts, the "
+                 "ledger) follows it.\n\n")
+    return "".join(lines)
+
+
+def _np_q_range(res, case, qty, spc) -> str:
+    """The best and worst DCDEM (Np, q) of the sweep for one quantity at one dt (VV)."""
+    pts = [p for p in res["impacts"][case] if p.method == "dcdem" and p.integrator == "velocity_verlet"
+           and p.spc == spc and np.isfinite(p.errors.get(qty, math.nan))]
+    if not pts:
+        return ""
+    lo, hi = min(pts, key=lambda p: p.errors[qty]), max(pts, key=lambda p: p.errors[qty])
+    return (f"over the sweep the {QUANTITY_TEXT[qty]} error runs from {lo.errors[qty]:.1e} (Np = {lo.points}, "
+            f"q = {lo.q:g}) to {hi.errors[qty]:.1e} (Np = {hi.points}, q = {hi.q:g}), not monotonic in either")
+
+
+def _cheapest_sentence(res, case, qty, method) -> str:
+    pts = _points_of(res, case)
+    phase = _phase_points(res, case)
+    out = []
+    for target in (1e-3, 1e-4):
+        r = recommend(pts, qty, method, target, phase)
+        if r:
+            out.append(f"{r[0].label.split(' ', 2)[2]} for {target:g}")
+    return (f"The cheapest configurations that keep the {QUANTITY_TEXT[qty]} error below a target at the neighbouring "
+            f"steps per collision and at generic dt: {', '.join(out)}." if out else "")
 
 
 def _discussion(res: dict, plan: Plan) -> str:
@@ -618,7 +816,7 @@ def _discussion(res: dict, plan: Plan) -> str:
                      "too (orders table).\n")
         for case, qty in (("normal", "contact_time"), ("normal", "peak_force"), ("sliding", "tangential_change")):
             a, b = find(case, "dcdem", "velocity_verlet", coarse), find(case, "dcdem", "velocity_verlet", fine)
-            lines.append(f"- DCDEM (Np = {n}, q = {q:g}) against converged DEM, {case} {QUANTITY_TEXT[qty]}: "
+            lines.append(f"- DCDEM (Np = {n}, q = {q:g}) against the analytic answer, {case} {QUANTITY_TEXT[qty]}: "
                          f"{_fmt(a.errors[qty])} at {coarse} and {_fmt(b.errors[qty])} at {fine} steps per collision: "
                          "the model's error, not dt's.\n")
         b = find("sliding", "dcdem", "velocity_verlet", fine)
