@@ -118,3 +118,30 @@ def test_grains_on_seams_give_the_same_bits_on_two_ranks(where):
             assert two["n"] == 4 and sum(two["folds"].values()) > 0
             if method == "dem":  # no force lost or doubled across the seam
                 assert np.max(np.abs(two["dp"])) < 1e-12 * np.max(np.abs(two["p0"]))
+
+
+def test_report_leads_with_a_summary_and_draws_the_limits_and_the_energy(tmp_path):
+    """From a small set of measured numbers: the summary's margins are the numbers' ratios, and
+    the two figures (blow-up dt against the code's limits, energy error against k_n) are written."""
+    stiff = [dict(k_n=k, method=m, integrator="velocity_verlet", spc=200.0, ok=True, dt=1e-4, steps=100,
+                  energy_error=e, ledger=1e-5) for k in (1e4, 1e6) for m, e in (("dem", -3e-7), ("dcdem", 4e-5))]
+    spc = [dict(k_n=1e6, method="dem", integrator=i, spc=s, ok=True, energy_error=1e-4 / s, ledger=1e-4)
+           for i in ("velocity_verlet", "semi_implicit_euler") for s in (50, 200)]
+    crit = [dict(case="grain between walls, sticking (mu = 1)", e_n=0.8, integrator="velocity_verlet", grains=1,
+                 linear_limit=1.0e-3, undamped_2_over_omega_max=1.7e-3, pair_limit=2.2e-3, refusal_dt=0.64e-3,
+                 warning_dt=math.nan, measured={"dem": 1.03e-3}),
+            dict(case="hexagonal pack 6x4, sticking (mu = 0.5)", e_n=1.0, integrator="semi_implicit_euler", grains=24,
+                 linear_limit=0.74e-3, undamped_2_over_omega_max=0.74e-3, pair_limit=2.2e-3, refusal_dt=1.07e-3,
+                 warning_dt=0.55e-3, measured={"dem": 0.74e-3, "dcdem": 0.15e-3})]
+    res = dict(stiff=stiff, stiff_spc=spc, critical=crit,
+               extreme=[dict(case="a", expected="x", observed="y", **{"pass": True})],
+               guard=[dict(case="shear_dem", ranks=1, step_guard=2e-5, step_stub=2e-5, guard_call=5e-7, overhead=0.0,
+                           step_no_ledger=1.9e-5, ledger_overhead=0.05)])
+    S.write_report(res, tmp_path, "test", 60.0)
+    text = (tmp_path / "README.md").read_text()
+    assert text.index("Summary: what to take away") < text.index("## Stiff springs")
+    assert f"by {1.03 / 0.64:.2f}x at least" in text  # blow-up / refusal of the grain between walls
+    assert f"{2.2 / 1.03:.1f}x its blow-up dt" in text  # what the textbook limit would have let through
+    assert f"at {0.15 / 0.55:.2f} of the warning dt" in text
+    for name in ("blowup_dt.png", "energy_vs_stiffness.png"):
+        assert (tmp_path / name).stat().st_size > 10_000 and f"]({name})" in text

@@ -578,11 +578,159 @@ def study(quick: bool, log=print) -> dict:
     return res
 
 
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _short_case(c) -> str:
+    name = c["case"].replace("grain between walls", "grain, walls").replace("hexagonal pack 6x4", "hex pack")
+    return f"{name}, e_n = {c['e_n']:g}, {'VV' if c['integrator'] == 'velocity_verlet' else 'SIE'}"
+
+
+def blowup_figure(res: dict, out: Path) -> str:
+    """Measured blow-up dt of every critical case against the code's refusal and warning dt,
+    the scheme's linear limit and the textbook 2/omega_0 (one row per case)."""
+    plt = _plt()
+    rows = res["critical"]
+    fig, ax = plt.subplots(figsize=(9.0, 0.42 * len(rows) + 1.6))
+    y = np.arange(len(rows))[::-1]
+    seen = set()
+
+    def once(label):  # each legend entry once
+        if label in seen:
+            return None
+        seen.add(label)
+        return label
+
+    ms = 1e3
+    for k, c in zip(y, rows):
+        ax.plot([c["refusal_dt"] * ms] * 2, [k - 0.35, k + 0.35], color="C3", lw=3, label=once("refused above"))
+        warn = c.get("warning_dt")
+        if warn is not None and warn == warn:
+            ax.plot([warn * ms] * 2, [k - 0.35, k + 0.35], color="C1", lw=3, label=once("warned above (packs)"))
+        ax.plot(c["linear_limit"] * ms, k, "k|", ms=14, mew=1.5, label=once("linear limit of the scheme"))
+        ax.plot(c["pair_limit"] * ms, k, marker="x", color="0.5", ls="none", label=once("textbook 2/omega_0"))
+        for method, marker, colour in (("dem", "o", "C0"), ("dcdem", "s", "C2")):
+            if method in c["measured"]:
+                ax.plot(c["measured"][method] * ms, k, marker=marker, color=colour, ls="none", ms=7,
+                        label=once(f"measured blow-up, {method.upper()}"))
+    ax.set_yticks(y)
+    ax.set_yticklabels([_short_case(c) for c in rows], fontsize=8)
+    ax.set_xscale("log")
+    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
+    ticks = [t for t in (0.1, 0.15, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0, 3.0, 5.0)
+             if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("time step dt [ms] (log scale)")
+    ax.grid(alpha=0.3, axis="x")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.08), ncol=3, framealpha=0.9)
+    ax.set_title("Critical time step: measured blow-ups against the code's refusal and warning", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out / "blowup_dt.png", dpi=110)
+    plt.close(fig)
+    return "blowup_dt.png"
+
+
+def energy_figure(res: dict, out: Path) -> str:
+    """Energy error after 100 elastic bounces against k_n (200 steps per collision), and at
+    k_n = 1e6 N/m against steps per collision, DEM and DCDEM."""
+    plt = _plt()
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10.0, 4.0))
+    for method, marker in (("dem", "o"), ("dcdem", "s")):
+        rows = [r for r in res["stiff"] if r["method"] == method and r["ok"]]
+        a.loglog([r["k_n"] for r in rows], [max(abs(r["energy_error"]), 1e-16) for r in rows], marker + "-",
+                 label=f"{method.upper()}: |energy error| after 100 bounces")
+        a.loglog([r["k_n"] for r in rows], [max(r["ledger"], 1e-16) for r in rows], marker + ":", alpha=0.7,
+                 label=f"{method.upper()}: max ledger balance error")
+        for integ, ls in (("velocity_verlet", "-"), ("semi_implicit_euler", "--")):
+            sel = [r for r in res["stiff_spc"] if r["method"] == method and r["integrator"] == integ and r.get("ok")]
+            if sel:
+                b.loglog([r["spc"] for r in sel], [max(abs(r["energy_error"]), 1e-16) for r in sel], marker + ls,
+                         label=f"{method.upper()} {'VV' if integ == 'velocity_verlet' else 'SIE'}")
+    a.axhline(1e-6, color="0.5", lw=0.8, ls="--", label="1e-6 target")
+    a.set_xlabel("normal stiffness k_n [N/m]")
+    a.set_ylabel("relative energy error")
+    a.set_title(f"{res['stiff'][0]['spc']:g} steps per collision (dt ~ 1/sqrt(k_n))", fontsize=9)
+    a.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.24), ncol=2)
+    b.set_xlabel("steps per collision")
+    b.set_ylabel("|energy error| after 100 bounces")
+    b.set_title("k_n = 1e6 N/m (VV and SIE coincide: e_n = 1, the same positions)", fontsize=9)
+    b.legend(fontsize=7)
+    for ax in (a, b):
+        ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    fig.savefig(out / "energy_vs_stiffness.png", dpi=110)
+    plt.close(fig)
+    return "energy_vs_stiffness.png"
+
+
+def summary_section(res: dict) -> str:
+    """What to take away and what to do, from the measured numbers."""
+    lines = ["## Summary: what to take away\n\n"]
+    crit = res.get("critical", [])
+    pairs = [c for c in crit if c["grains"] <= 2]
+    packs = [c for c in crit if c["grains"] > 2]
+    if pairs:
+        m = min(pairs, key=lambda c: min(c["measured"].values()) / c["refusal_dt"])
+        ratio = min(m["measured"].values()) / m["refusal_dt"]
+        text = (f"- **The code refuses a dt before it blows up a grain in lasting contact**: every measured blow-up of "
+                f"a grain between walls lies above the refusal dt, by {ratio:.2f}x at least ({_short_case(m)}). ")
+        sticking = [c for c in pairs if "sticking" in c["case"]]
+        if sticking:
+            worst = min(sticking, key=lambda c: c["measured"]["dem"] / c["pair_limit"])
+            text += (f"The textbook 2/omega_0 would have let a sticking grain run at "
+                     f"{worst['pair_limit'] / worst['measured']['dem']:.1f}x its blow-up dt ({_short_case(worst)}).")
+        lines.append(text + "\n")
+    if packs:
+        dem = [(c["measured"]["dem"] / c["warning_dt"], c) for c in packs if "dem" in c["measured"]]
+        r, c = min(dem, key=lambda x: x[0])
+        lines.append(f"- **Dense packs**: DEM blows up above the warning dt in every case (by {r:.2f}x at least, "
+                     f"{_short_case(c)}), below the refusal in some: **heed the warning** in dense flows, it is the "
+                     "limit that applies there.\n")
+        low = [(c["measured"]["dcdem"] / c["warning_dt"], c) for c in packs if "dcdem" in c["measured"]
+               and c["measured"]["dcdem"] < c["warning_dt"]]
+        if low:
+            r, c = min(low, key=lambda x: x[0])
+            vv_ok = all(x["measured"]["dcdem"] > x["warning_dt"] for x in packs
+                        if "dcdem" in x["measured"] and x["integrator"] == "velocity_verlet")
+            lines.append(f"- **A DCDEM dense pack blew up below the warning**: {_short_case(c)} at {r:.2f} of the "
+                         "warning dt, a response of the DCDEM force, not of the integrator (DEM's pack is stable "
+                         "there). The code neither refuses nor warns it"
+                         + ("; with velocity Verlet (the default) every DCDEM pack held above the warning: keep it "
+                            "for dense DCDEM flows" if vv_ok else "; stay well below the warning with dense DCDEM "
+                            "flows") + ".\n")
+    stiff = [r for r in res.get("stiff", []) if r.get("ok")]
+    if stiff:
+        d = max(abs(r["energy_error"]) for r in stiff if r["method"] == "dem")
+        c = max(abs(r["energy_error"]) for r in stiff if r["method"] == "dcdem")
+        ks = sorted({r["k_n"] for r in stiff})
+        lines.append(f"- **Stiffness costs steps, not accuracy**: at {stiff[0]['spc']:g} steps per collision, 100 "
+                     f"elastic bounces keep their energy to {d:.1e} (DEM) and {c:.1e} (DCDEM) at every k_n from "
+                     f"{ks[0]:.0e} to {ks[-1]:.0e} N/m; dt falls as 1/sqrt(k_n).\n")
+    ext = res.get("extreme", [])
+    if ext:
+        fails = [r["case"] for r in ext if not r["pass"]]
+        lines.append(f"- **Extreme cases**: {len(ext) - len(fails)} of {len(ext)} end physical or with a named refusal"
+                     + (f"; not: {'; '.join(fails)} (the DCDEM limits of docs/model.md)" if fails else "") + ".\n")
+    g = [x for x in res.get("guard", []) if "error" not in x and x["ranks"] == 1]
+    if g:
+        lines.append(f"- **The guards are cheap**: {min(x['guard_call'] for x in g) * 1e6:.1f}-"
+                     f"{max(x['guard_call'] for x in g) * 1e6:.1f} us a step on one rank (table 'Guard cost').\n")
+    lines.append("\nDeveloper detail follows: every table and how it was measured.\n\n")
+    return "".join(lines)
+
+
 def write_report(res: dict, out: Path, command: str, elapsed: float):
     out.mkdir(parents=True, exist_ok=True)
     from .. import simulation
     t = [header("Numerical stability: stiff springs, critical time step, extreme cases, guards", command,
                 res.get("load"))]
+    t.append(summary_section(res))
     t.append(f"Study run time {elapsed / 60:.1f} min. Raw numbers: `results.json`.\n\n")
     t.append("## Stiff springs\n\nOne elastic frictionless grain (R = 0.02 m, 1.26 kg) bounces 100 times between two "
              "static walls (flight between them t_c/pi, so the bounces fall on different phases of the step grid); "
@@ -611,6 +759,7 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
              "contact); the ledger during contact sees SIE's O(dt) energy error. DCDEM's ledger error during contact "
              "does not shrink with dt: it is the gap between the DCDEM wall force and the spring energy the ledger "
              "defines for it (alpha-weighted mean of 1/2 k dx^2 over the points), not an integration error.\n")
+    t.append(f"\n![energy error against stiffness]({energy_figure(res, out)})\n")
     t.append("\n## Critical time step\n\nPersistent contacts, perturbed from equilibrium (velocities 1e-4 m/s, "
              "spins 1e-4/R rad/s), each run for the same simulated time (1500 steps at the linear limit) at a "
              "bisected dt; it blows up when the kinetic energy at some step exceeds 100 times the largest of the same "
@@ -633,6 +782,11 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
                  f"{c['undamped_2_over_omega_max']:.4g} | {c['pair_limit']:.4g} | {c['refusal_dt']:.4g} | "
                  f"**{low / c['refusal_dt']:.2f}** | " + (f"{warn:.4g} | **{low / warn:.2f}** |\n" if warn == warn
                                                            else "- | - |\n"))
+    t.append(f"\n![measured blow-up dt against the code's limits]({blowup_figure(res, out)})\n\n"
+             "Each row is one case of the table: the measured blow-up dt of DEM and DCDEM against the code's refusal "
+             "(red: a scene with that dt does not start) and warning (orange) thresholds, the linear limit of the "
+             "scheme, and the textbook 2/omega_0. A blow-up right of the threshold that applies to the case (refusal "
+             "for two grains, warning for a pack) is caught before it happens.\n")
     guarded = [min(c["measured"].values()) / (c["warning_dt"] if c.get("warning_dt", math.nan) == c.get(
         "warning_dt", math.nan) else c["refusal_dt"]) for c in res["critical"]]
     refused = [min(c["measured"].values()) / c["refusal_dt"] for c in res["critical"]]
@@ -691,6 +845,8 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
 def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--quick", action="store_true", help="a subset that finishes in a few minutes")
     p.add_argument("-o", "--out", type=Path, default=None, help="report folder (default docs/stability)")
+    p.add_argument("--from-raw", action="store_true",
+                   help="rewrite the report and figures from the report folder's results.json, without running")
 
 
 def main(args) -> int:
@@ -700,11 +856,21 @@ def main(args) -> int:
         return 2
     out = args.out or ROOT / "docs" / "stability"
     command = "python -m pdcdem study stability" + (" --quick" if args.quick else "")
+    if args.from_raw:
+        raw = out / "results.json"
+        if not raw.exists():
+            print(f"pdcdem study stability: --from-raw: no {raw}; run the study first", file=sys.stderr)
+            return 2
+        res = json.loads(raw.read_text())
+        write_report(res, out, command, res.get("elapsed", math.nan))
+        print(f"report: {out / 'README.md'}")
+        return 0
     t0 = time.perf_counter()
     load_start = os.getloadavg()[0]
     res = study(args.quick, log=lambda s: print(s, flush=True))
     res["load"] = (load_start, os.getloadavg()[0])
-    write_report(res, out, command, time.perf_counter() - t0)
+    res["elapsed"] = time.perf_counter() - t0
+    write_report(res, out, command, res["elapsed"])
     print(f"report: {out / 'README.md'}")
     return 0
 
