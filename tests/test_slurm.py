@@ -170,6 +170,39 @@ def test_impact_sweep_array(slurm, tmp_path):
     assert len(logs) == 2 and all("numba cache warm" in p.read_text() for p in logs), _tails(tmp_path)
 
 
+def test_run_sbatch_takes_a_scene_file_overrides_and_site_settings(slurm, tmp_path):
+    """jobs/run.sbatch with a scene file given by a relative path, --set overrides after it, and
+    a site file (PDCDEM_SITE) that every job sources first: the run is the file's scene with the
+    overrides (DEM, e_n = 0.5: its restitution), and the log shows the site file was read. A
+    bad argument stops the job with a message naming it."""
+    scene = (ROOT / "pdcdem" / "scenes" / "normal_impact.toml").read_text().replace(
+        'name = "normal_impact"', 'name = "my_impact"')
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "scenes" / "my_impact.toml").write_text(scene)
+    site = tmp_path / "site.sh"
+    site.write_text('echo "site file read, SLURM_JOB_ID=$SLURM_JOB_ID"\nexport PDCDEM_SRUN_MPI=pmi2\n')
+    out = tmp_path / "out"
+    job = slurm.run("sbatch", "--parsable", f"--chdir={tmp_path}", str(ROOT / "jobs" / "run.sbatch"),
+                    "scenes/my_impact.toml", "--set", "scene.method=dem", "--set", "contact.e_n=0.5",
+                    env=dict(slurm.env, PDCDEM_SITE=str(site), PDCDEM_OUT=str(out))).strip()
+    bad = slurm.run("sbatch", "--parsable", f"--chdir={tmp_path}", str(ROOT / "jobs" / "run.sbatch"),
+                    "scenes/my_impact.toml", "-o", "elsewhere").strip()
+    slurm.wait_empty(180, tmp_path)
+    records = {r["JobId"]: r for r in slurm.jobs()}
+    _completed([records[job]], "run.sbatch", tmp_path)
+    assert records[bad]["JobState"] == "FAILED", _tails(tmp_path)
+    assert "argument '-o': only --set KEY=VALUE" in (tmp_path / f"pdcdem-{bad}.out").read_text()
+    log = (tmp_path / f"pdcdem-{job}.out").read_text()
+    assert f"site file read, SLURM_JOB_ID={job}" in log and f"site settings: {site}" in log, log
+    import h5py
+    with h5py.File(out / "my_impact.h5", "r") as f:
+        par = f["parameters"].attrs
+        assert par["scene_name"] == "my_impact" and str(par["scene_source"]).endswith("scenes/my_impact.toml")
+        assert 'method = "dem"' in par["scene_toml"] and int(par["ranks"]) == 1
+        e = float(f["observables/impact"].attrs["restitution"])
+    assert abs(e - 0.5) < 5e-3 * 0.5, e
+
+
 def _calibrate(method_sets: list[str], seconds: float) -> float:
     """Simulated time that takes about `seconds` of wall time on 2 ranks here."""
     mpiexec = (ROOT / ".venv" / "pdcdem-mpiexec").read_text().split()
