@@ -312,7 +312,7 @@ def _mark_walls(axes, walls):
 
 def _describe(times, samples, window) -> str:
     n = len(times)
-    span = f"t = {times[0] - window:.4g}-{times[-1]:.4g} s" if n else ""
+    span = f"t = {times[0] - window:.3g}-{times[-1]:.3g} s" if n else ""
     return f"mean of {n} window{'s' if n != 1 else ''} of {window:g} s ({span}, {samples} samples)"
 
 
