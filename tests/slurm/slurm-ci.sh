@@ -54,8 +54,9 @@ start)
     for _ in $(seq 50); do munge_works "$M/munge.socket" && break; sleep 0.1; done
     munge_works "$M/munge.socket" || { echo "slurm-ci: munged did not start" >&2; cat "$M/munged.log" >&2; exit 1; }
     cat "$M/munged.pid" >"$D/munged.ourpid"
+    # every core of the machine (GNU nproc would count OMP_NUM_THREADS of the caller's environment)
     sed -e "s|@DIR@|$D|g" -e "s|@CTLD_PORT@|$(free_port)|" -e "s|@SLURMD_PORT@|$(free_port)|" \
-        -e "s|@CPUS@|$(nproc)|g" -e "s|@MUNGE_SOCKET@|$M/munge.socket|g" "$HERE/slurm.conf.in" >"$D/slurm.conf"
+        -e "s|@CPUS@|$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)|g" -e "s|@MUNGE_SOCKET@|$M/munge.socket|g" "$HERE/slurm.conf.in" >"$D/slurm.conf"
     export SLURM_CONF="$D/slurm.conf"
     # foreground daemons (-D) in the background: their PIDs are exactly what `stop` ends
     nohup /usr/sbin/slurmctld -D -f "$SLURM_CONF" >"$D/slurmctld.out" 2>&1 &
