@@ -17,6 +17,7 @@ against DCDEM, or any two runs.
 """
 from __future__ import annotations
 
+import math
 import tomllib
 from pathlib import Path
 
@@ -222,6 +223,8 @@ def parse_windows(spec: str | None, times: np.ndarray, complete: np.ndarray) -> 
     0) is never taken. Raises ValueError naming the fix when the choice selects nothing."""
     done = np.flatnonzero(complete)
     if not len(done):
+        if spec is None and len(times):
+            return np.array([len(times) - 1])  # a run shorter than one window: its open window, marked as such
         raise ValueError("the file has no complete profile window (run longer than output.profile_window)")
     if spec is None:
         pick = done[times[done] > 0.5 * times[done[-1]]]
@@ -266,6 +269,8 @@ def _profile_stats(f, windows):
         err = np.nanstd(v, axis=0, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else None
         stats[q] = (mean, err)
     samples = int(np.sum(p["samples/value"][()][pick])) if "samples" in p else 0
+    if not np.all(complete[pick]):
+        window = math.nan  # the open window of a run shorter than output.profile_window
     walls = []
     if "box/edges" in f[GRAINS]:
         ly = float(f[f"{GRAINS}/box/edges"][()][1])
@@ -311,6 +316,8 @@ def _mark_walls(axes, walls):
 
 
 def _describe(times, samples, window) -> str:
+    if not window == window:
+        return f"the open window ending at t = {times[-1]:.3g} s ({samples} samples; no window was complete)"
     n = len(times)
     span = f"t = {times[0] - window:.3g}-{times[-1]:.3g} s" if n else ""
     return f"mean of {n} window{'s' if n != 1 else ''} of {window:g} s ({span}, {samples} samples)"

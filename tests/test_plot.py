@@ -93,6 +93,17 @@ def test_profile_means_and_error_bars_are_the_windows_statistics(runs):
         assert stats["spin"][1] is None  # one window: no error bar
 
 
+def test_a_run_shorter_than_one_window_plots_its_open_window(tmp_path):
+    r = _cli("run", "shear_cell", "--set", "scene.method=dem", "--set", "time.t_end=0.05", "--set",
+             "output.progress=false", "-o", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    r = _cli("plot", str(tmp_path / "shear_cell.h5"))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "shear_cell_profiles.png").stat().st_size > 10_000
+    r = _cli("plot", str(tmp_path / "shear_cell.h5"), "--windows", "all")
+    assert r.returncode == 2 and "no complete profile window" in r.stderr
+
+
 @pytest.mark.parametrize("spec, words", [("0", ["at least 1"]), ("5:6", ["no complete window", "5"]),
                                          ("last", ["expected all", "T0:T1"])])
 def test_bad_window_choice_is_refused_naming_the_fix(runs, tmp_path, spec, words):
