@@ -269,13 +269,14 @@ def _profile_stats(f, windows):
         err = np.nanstd(v, axis=0, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else None
         stats[q] = (mean, err)
     samples = int(np.sum(p["samples/value"][()][pick])) if "samples" in p else 0
+    window = float(p.attrs["window"])
     if not np.all(complete[pick]):
         window = math.nan  # the open window of a run shorter than output.profile_window
     walls = []
     if "box/edges" in f[GRAINS]:
         ly = float(f[f"{GRAINS}/box/edges"][()][1])
         walls = [0.0, ly]
-    return y, stats, times[pick], samples, walls, float(p.attrs["window"])
+    return y, stats, times[pick], samples, walls, window
 
 
 def _profile_axes(plt, n_panels=4):

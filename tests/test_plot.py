@@ -100,6 +100,12 @@ def test_a_run_shorter_than_one_window_plots_its_open_window(tmp_path):
     r = _cli("plot", str(tmp_path / "shear_cell.h5"))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "shear_cell_profiles.png").stat().st_size > 10_000
+    import matplotlib
+    matplotlib.use("Agg")
+    from pdcdem.plot import _scene, profiles_figure
+    with h5py.File(tmp_path / "shear_cell.h5", "r") as f:
+        fig = profiles_figure(f, _scene(f, tmp_path / "shear_cell.h5"))
+        assert "the open window ending at t = 0.05" in fig._suptitle.get_text()
     r = _cli("plot", str(tmp_path / "shear_cell.h5"), "--windows", "all")
     assert r.returncode == 2 and "no complete profile window" in r.stderr
 
