@@ -13,7 +13,7 @@ from mpi4py import MPI
 
 from numba import njit
 
-from pdcdem.physics.dem import ST_MAX_OVERLAP, STATS_SIZE
+from pdcdem.physics.bundles import ST_MAX_OVERLAP, STATS_SIZE
 from pdcdem.physics.guard import GF_NONFINITE, GUARD_FLAGS, guard_pass
 from pdcdem.physics.ledger import accumulator, exact_add, read_back
 from pdcdem.simulation import Simulation
@@ -174,3 +174,32 @@ def test_restarted_run_keeps_the_same_books(tmp_path):
     with h5py.File(tmp_path / "full" / "shear_cell.h5") as a, h5py.File(tmp_path / "part" / "shear_cell.h5") as b:
         for name in ("time", "kinetic", "balance_error", "dashpot", "friction"):
             assert np.array_equal(a[f"observables/energy/{name}"][()], b[f"observables/energy/{name}"][()]), name
+
+
+def test_lees_edwards_books_count_the_work_of_the_seam():
+    """With Lees-Edwards boundaries the energy comes in at the seam: through the pairs across
+    it (their partner's copy carries the velocity jump) and with the grains folded through it
+    (their velocity jumps). Both are booked as boundary work, so the balance error is the
+    integration error, falling with dt (it was 6% with no seam work counted)."""
+    out = {}
+    for spc in (15.0, 30.0):
+        s = load("lees_edwards_shear", scene__method="dem", time__t_end=3.0, time__steps_per_collision=spc,
+                 output__progress=False)
+        sim = Simulation(s, MPI.COMM_SELF)
+        sim.run()
+        out[spc] = sim.ledger.summary()
+    coarse, fine = out[15.0], out[30.0]
+    assert coarse["wall_work"] > 0.05 * coarse["initial_energy"]  # the seam did work
+    assert abs(coarse["relative_error"]) < 2e-3  # 9% without the seam's work
+    assert abs(coarse["relative_error"]) / abs(fine["relative_error"]) > 3.0
+
+
+def test_dcdem_books_the_energy_of_point_springs_that_end():
+    """A DCDEM point spring that ends takes its share of the pair's booked spring energy with
+    it (its weight alpha_i / sum alpha, half per side): with friction the oblique impact's
+    springs still hold energy at separation, and the books now count it, as DEM's do."""
+    sticky = ledger(150, contact__mu=0.5, contact__e_n=0.5)
+    smooth = ledger(150, contact__mu=0.0, contact__e_n=0.5)
+    assert smooth["springs_dropped"] == 0.0
+    assert sticky["springs_dropped"] > 1e-6 * sticky["initial_energy"]
+    assert sticky["springs_dropped"] < 0.01 * sticky["initial_energy"]

@@ -8,7 +8,7 @@
 # Clients find the cluster through SLURM_CONF=DIR/slurm.conf (nothing is written to /etc/slurm); the
 # ports are free ones picked at start and munged is a private one (own key and socket, AuthInfo in
 # slurm.conf), so a Slurm or munge already on this machine is neither used nor disturbed.
-# After /work/shared/notes/slurm-single-node.md (Debian 12: root, no systemd, no cgroups).
+# Made for Debian 12 as root without systemd or cgroups (a container, a CI runner).
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
