@@ -78,8 +78,9 @@ def run_case(args) -> dict | None:
     from mpi4py import MPI
 
     from . import scene as scn
-    from .io.h5md import Output, Snapshots
+    from .io.h5md import Output
     from .physics.bundles import ST_CONTACTS
+    from .recorders import Snapshots
     from .simulation import Simulation
 
     comm = MPI.COMM_WORLD
