@@ -172,7 +172,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("initial", "frame", int, -1, "-", "file: snapshot frame index (-1: the last; ignored for a checkpoint)."),
     Key("initial", "reset_velocities", bool, False, "-",
         "file: start at rest (velocities and spins zero); tangential springs always start empty."),
-    # --- contact law (SPEC section 2)
+    # --- contact law (docs/model.md 2)
     Key("contact", "k_n", FLOAT, 5e5, "N/m", "Normal spring stiffness.", _positive),
     Key("contact", "e_n", FLOAT, 0.8, "-", "Normal coefficient of restitution; sets C_n from the pair's reduced mass.",
         _unit_interval),
@@ -188,7 +188,7 @@ SCHEMA: tuple[Key, ...] = (
         "Tangential springs kept per grain: one per touching partner (DEM) or per touching surface point and "
         "partner (DCDEM); default 16 for DEM, 96 for DCDEM; at most 100000.",
         lambda v: _at_least(1)(v) or _at_most(100_000, "a grain's points times its partners stay far below")(v)),
-    # --- distributed contacts (SPEC section 3)
+    # --- distributed contacts (docs/model.md 4)
     Key("dcdem", "points", int, 90, "-", "Number of surface points Np per grain (at most 100000).",
         lambda v: _at_least(3)(v) or _at_most(100_000, "the paper uses 30 to 900")(v)),
     Key("dcdem", "weight_exponent", FLOAT, 4.0, "-",
@@ -199,7 +199,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("dcdem", "overlap_measure", str, "symmetric", "-",
         "Point overlap: paper (r_A-r_B).n_A, partner (r_B-r_A).n_B, or symmetric (their mean).",
         choices=("paper", "partner", "symmetric")),
-    # --- time integration (SPEC section 4)
+    # --- time integration (docs/model.md 7-8)
     Key("time", "integrator", str, "velocity_verlet", "-", "Time integrator.",
         choices=("velocity_verlet", "semi_implicit_euler")),
     Key("time", "steps_per_collision", FLOAT, 15.0, "-",
@@ -207,7 +207,7 @@ SCHEMA: tuple[Key, ...] = (
         _at_least(1)),
     Key("time", "dt", OPT_FLOAT, None, "s", "Explicit time step (overrides steps_per_collision).", _positive),
     Key("time", "t_end", FLOAT, 1.0, "s", "Simulated end time.", _positive),
-    # --- domain and boundaries (SPEC section 5)
+    # --- domain and boundaries (docs/model.md 6)
     Key("domain", "length_x", FLOAT, 1.0, "m", "Periodic length of the cell in x (random_pack).", _positive),
     Key("domain", "length_y", FLOAT, 1.0, "m", "Height of the cell in y (random_pack).", _positive),
     Key("domain", "y_boundary", str, "walls", "-",
@@ -217,7 +217,7 @@ SCHEMA: tuple[Key, ...] = (
     Key("domain", "wall_velocity_top", FLOAT, 0.5, "m/s", "x velocity of the top wall."),
     Key("domain", "shear_rate", FLOAT, 1.0, "1/s", "lees_edwards: imposed shear rate gamma_dot."),
     Key("domain", "gravity", list, [0.0, 0.0], "m/s^2", "Body acceleration [g_x, g_y] on every grain.", _vector2),
-    # --- outputs (SPEC section 7)
+    # --- outputs (docs/output.md)
     Key("output", "snapshot_every", OPT_FLOAT, None, "s", "Simulated time between snapshots (none: first and last only).",
         _positive),
     Key("output", "profiles", bool, False, "-", "Write binned y-profiles (velocity, temperature, solid fraction, spin)."),

@@ -8,7 +8,7 @@
 # Clients find the cluster through SLURM_CONF=DIR/slurm.conf (nothing is written to /etc/slurm); the
 # ports are free ones picked at start and munged is a private one (own key and socket, AuthInfo in
 # slurm.conf), so a Slurm or munge already on this machine is neither used nor disturbed.
-# After /work/shared/notes/slurm-single-node.md (Debian 12: root, no systemd, no cgroups).
+# Made for Debian 12 as root without systemd or cgroups (a container, a CI runner).
 set -euo pipefail
 HERE="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 
@@ -54,8 +54,9 @@ start)
     for _ in $(seq 50); do munge_works "$M/munge.socket" && break; sleep 0.1; done
     munge_works "$M/munge.socket" || { echo "slurm-ci: munged did not start" >&2; cat "$M/munged.log" >&2; exit 1; }
     cat "$M/munged.pid" >"$D/munged.ourpid"
+    # every core of the machine (GNU nproc would count OMP_NUM_THREADS of the caller's environment)
     sed -e "s|@DIR@|$D|g" -e "s|@CTLD_PORT@|$(free_port)|" -e "s|@SLURMD_PORT@|$(free_port)|" \
-        -e "s|@CPUS@|$(nproc)|g" -e "s|@MUNGE_SOCKET@|$M/munge.socket|g" "$HERE/slurm.conf.in" >"$D/slurm.conf"
+        -e "s|@CPUS@|$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)|g" -e "s|@MUNGE_SOCKET@|$M/munge.socket|g" "$HERE/slurm.conf.in" >"$D/slurm.conf"
     export SLURM_CONF="$D/slurm.conf"
     # foreground daemons (-D) in the background: their PIDs are exactly what `stop` ends
     nohup /usr/sbin/slurmctld -D -f "$SLURM_CONF" >"$D/slurmctld.out" 2>&1 &
