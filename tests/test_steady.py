@@ -76,3 +76,8 @@ def test_settling_finds_the_end_of_a_decaying_transient():
     never = steady.settling(t, {"x": 1.0 - t / 4000.0 + 0.001 * rng.normal(size=len(t))},
                             starts=np.arange(0.0, 1900.0, 100.0), min_window=400.0)
     assert never.start is None and max(never.tests) == 1500.0
+
+
+def test_t95_is_students_quantile():
+    assert steady.t95(1) == 12.706 and steady.t95(7) == 2.365 and steady.t95(1000) == 1.96
+    assert steady.t95(0) == float("inf")

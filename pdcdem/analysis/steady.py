@@ -1,7 +1,8 @@
 """Is a time series statistically steady? Block averages, and the drift against its error bar.
 
 A window [start, end] of a series is *steady* when the change across it of a straight line
-fitted to its block averages (the drift) is within Z standard errors of zero. The blocks
+fitted to its block averages (the drift) is within its 95% interval of zero (Student's t on
+the error bar's degrees of freedom). The blocks
 turn samples that are correlated in time into a few nearly independent averages, so the
 error bars are not those of independent samples.
 
@@ -24,8 +25,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-Z = 2.0  # standard errors: about a 95% two-sided test for a normal estimate
 BLOCKS = 5  # block averages per window: the fewest that leave the line's scatter 3 degrees of freedom
+# Student's t, two-sided 95%, by degrees of freedom: an error bar from a few blocks or seeds is
+# itself uncertain, and a normal 2-sigma test would reject a stationary series too often
+_T95 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179, 2.160, 2.145,
+        2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064, 2.060, 2.056, 2.052, 2.048,
+        2.045, 2.042)
+
+
+def t95(dof: int) -> float:
+    """Two-sided 95% quantile of Student's t with `dof` degrees of freedom (1.96 beyond 30)."""
+    if dof < 1:
+        return float("inf")
+    return _T95[dof - 1] if dof <= len(_T95) else 1.96
 
 
 @dataclass(frozen=True)
@@ -38,10 +50,12 @@ class Drift:
     drift: float        # change of the fitted line across the window (end minus start)
     drift_error: float  # standard error of the drift
     members: int        # series in the ensemble (1: a single series)
+    dof: int            # degrees of freedom of the drift's error
 
     @property
     def steady(self) -> bool:
-        return bool(abs(self.drift) <= Z * self.drift_error)
+        """The drift is within its 95% interval of zero."""
+        return bool(abs(self.drift) <= t95(self.dof) * self.drift_error)
 
     @property
     def relative_drift(self) -> float:
@@ -86,7 +100,7 @@ def drift(t, x, start: float, n_blocks: int = BLOCKS) -> Drift:
     if len(tw) < n_blocks:
         raise ValueError(f"the window from t = {start:g} holds {len(tw)} samples, fewer than {n_blocks} blocks")
     mean, err, d, d_err = _line(tw, xw, n_blocks)
-    return Drift(float(tw[0]), float(tw[-1]), mean, err, d, d_err, 1)
+    return Drift(float(tw[0]), float(tw[-1]), mean, err, d, d_err, 1, n_blocks - 2)
 
 
 def ensemble_drift(t, xs, start: float, n_blocks: int = BLOCKS) -> Drift:
@@ -102,7 +116,7 @@ def ensemble_drift(t, xs, start: float, n_blocks: int = BLOCKS) -> Drift:
     per = np.array([_line(tw, x, n_blocks) for x in xw])  # mean, error, drift, drift error
     n = len(xw)
     return Drift(float(tw[0]), float(tw[-1]), float(per[:, 0].mean()), float(per[:, 0].std(ddof=1) / np.sqrt(n)),
-                 float(per[:, 2].mean()), float(per[:, 2].std(ddof=1) / np.sqrt(n)), n)
+                 float(per[:, 2].mean()), float(per[:, 2].std(ddof=1) / np.sqrt(n)), n, n - 1)
 
 
 @dataclass(frozen=True)
