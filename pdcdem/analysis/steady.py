@@ -134,7 +134,7 @@ def settling(t, series: dict, starts, min_window: float, n_blocks: int = BLOCKS)
     end = min(float(np.asarray(grids[name])[-1]) for name in series)
     tests, found = {}, None
     for s in sorted(starts):
-        if end - s < min_window:
+        if end - s < min_window * (1 - 1e-9):  # a grid's last time may fall a rounding short
             break
         tests[s] = {name: ensemble_drift(grids[name], x, s, n_blocks) for name, x in series.items()}
         if found is None and all(d.steady for d in tests[s].values()):

@@ -33,8 +33,8 @@ def make_all(out: Path, runs, ob, nm, soft, sh) -> dict:
         "soft": soft_impact(out, runs, soft),
     }
     if sh is not None:
-        figs |= {"shear_snapshot": shear_snapshot(out, sh), "profiles": profiles(out, sh),
-                 "profiles_overlay": profiles_overlay(out, sh), "steady": steady(out, sh)}
+        figs |= {"ratios": ratios(out, sh), "steady": steady(out, sh), "shear_snapshot": shear_snapshot(out, sh),
+                 "profiles": profiles(out, sh), "profiles_overlay": profiles_overlay(out, sh)}
     return figs
 
 
@@ -121,7 +121,7 @@ def surface_map(out, runs):
 def surface_angle(out, runs):
     """Paper Fig. 8: force at the contacting points of grain 2 against their angle at 4 ms,
     DCDEM at each Np against DEM's force, constant along its straight contact line."""
-    from .paper import OBLIQUE_POINTS, _grain2_points, dem_contact_arc
+    from .paper_analysis import OBLIQUE_POINTS, _grain2_points, dem_contact_arc
     plt = _plt()
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
     dem = runs["oblique_dem"]
@@ -147,7 +147,7 @@ def surface_angle(out, runs):
 
 def fn_ft(out, runs):
     """Paper Fig. 9: normal against tangential force on grain 2, DCDEM against DEM."""
-    from .paper import OBLIQUE_POINTS
+    from .paper_analysis import OBLIQUE_POINTS
     plt = _plt()
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
     dem = runs["oblique_dem"]["trace"]
@@ -167,7 +167,7 @@ def fn_ft(out, runs):
 
 
 def points_in_contact(out, runs):
-    from .paper import OBLIQUE_POINTS
+    from .paper_analysis import OBLIQUE_POINTS
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 3.6))
     for n in OBLIQUE_POINTS:
@@ -185,7 +185,7 @@ def points_in_contact(out, runs):
 
 def normal_force_overlap(out, runs, nm):
     """Paper Fig. 10: normal force against overlap, DCDEM at Np = 50, 300, 900 and DEM."""
-    from .paper import NORMAL_POINTS
+    from .paper_analysis import NORMAL_POINTS
     plt = _plt()
     fig, ax = plt.subplots(figsize=(6.5, 4.5))
     dem = runs["normal_dem"]["trace"]
@@ -247,12 +247,13 @@ LABELS = {"velocity_x": "V_x (m/s)", "temperature": "granular temperature (m^2/s
 
 
 def shear_snapshot(out, sh):
-    """Paper Fig. 12: the grains at the end of the run coloured by stream-wise velocity."""
+    """Paper Fig. 12: the grains of the first seed at the end of the ensemble runs, coloured by
+    stream-wise velocity."""
     plt = _plt()
     from matplotlib.collections import PatchCollection
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.6))
     for ax, m, name in zip(axes, ("dcdem", "dem"), ("(a) DCDEM, Np = 90", "(b) DEM")):
-        s = sh[m]["snapshot"]
+        s = sh["snapshot"][m]
         patches = []
         colours = []
         for (x, y), r, v in zip(s["position"], s["radius"], s["velocity"][:, 0]):
@@ -267,32 +268,40 @@ def shear_snapshot(out, sh):
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
         ax.set_aspect("equal")
-        ax.set_title(f"{name}, t = {s['time']:g} s", fontsize=10)
+        ax.set_title(f"{name}, seed {sh['plan'].seeds[0]}, t = {s['time']:.4g} s", fontsize=10)
         ax.set_xlabel("x (m)")
     axes[0].set_ylabel("y (m)")
-    fig.colorbar(pc, ax=axes, label="V_x (m/s)", shrink=0.8)
+    fig.colorbar(pc, ax=axes, label="V_x (m/s)", fraction=0.025, pad=0.02)
     return _save(fig, out, "fig12_shear_cell.png")
 
 
+def _wall_bands(ax, sh):
+    edges = sh["edges"]
+    for b in np.flatnonzero(sh["wall_bins"]):
+        ax.axhspan(edges[b], edges[b + 1], color="0.92", lw=0, zorder=0)
+
+
 def profiles(out, sh):
-    """Paper Fig. 13: the four profiles, DCDEM (left) and DEM (right), with the two halves
-    of the averaging period to show whether the flow is steady."""
+    """Paper Fig. 13: the four profiles, the mean over seeds with a band of +-2 standard errors
+    over seeds, DCDEM (left) and DEM (right), and each seed's profile in thin lines."""
     plt = _plt()
     q = ("velocity_x", "temperature", "solid_fraction", "spin")
     fig, axes = plt.subplots(4, 2, figsize=(8, 12), sharey=True)
-    plan = sh["plan"]
+    w = sh["window"]
     for j, (m, name) in enumerate((("dcdem", "DCDEM"), ("dem", "DEM"))):
-        d = sh[m]
-        t1 = d["t_end"]
+        colour = DCDEM if m == "dcdem" else DEM
         for i, k in enumerate(q):
             ax = axes[i, j]
-            p = d["profiles"]
-            ax.plot(p["mean"][k], d["y"], "-", color=DCDEM if m == "dcdem" else DEM, lw=2,
-                    label=f"mean of the last {plan.average:g} s (to t = {t1:.4g} s)")
-            ax.plot(p["first"][k], d["y"], "--", color="0.3", lw=1, label="first half")
-            ax.plot(p["second"][k], d["y"], ":", color="0.1", lw=1.2, label="second half")
+            for s in sh["plan"].seeds:
+                ax.plot(sh["averages"][m][s]["profiles"][k], sh["y"], "-", color="0.6", lw=0.5)
+            mean, se = sh["ensemble"][m]["mean"][k], sh["ensemble"][m]["se"][k]
+            ax.fill_betweenx(sh["y"], mean - 2 * se, mean + 2 * se, color=colour, alpha=0.3, lw=0)
+            ax.plot(mean, sh["y"], "-", color=colour, lw=2,
+                    label=f"mean of {len(sh['plan'].seeds)} seeds, {w['start']:g}-{w['end']:g} s")
+            _wall_bands(ax, sh)
             ax.set_xlabel(LABELS[k])
             ax.grid(alpha=0.3)
+            ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 3))
             if i == 0:
                 ax.set_title(name)
                 ax.legend(fontsize=7)
@@ -302,7 +311,8 @@ def profiles(out, sh):
         for j in range(2):
             axes[i, j].set_xlim(lo, hi)
         axes[i, 0].set_ylabel("y (m)")
-    fig.suptitle("Shear cell: time-averaged profiles (paper Fig. 13)", fontsize=11)
+    fig.suptitle("Shear cell: time-averaged profiles (paper Fig. 13); band: +-2 standard errors over seeds, "
+                 "grey lines: each seed, shaded rows: near-wall bins", fontsize=9)
     fig.tight_layout()
     return _save(fig, out, "fig13_profiles.png")
 
@@ -310,40 +320,97 @@ def profiles(out, sh):
 def profiles_overlay(out, sh):
     plt = _plt()
     q = ("velocity_x", "temperature", "solid_fraction", "spin")
-    fig, axes = plt.subplots(1, 4, figsize=(14, 4), sharey=True)
+    fig, axes = plt.subplots(1, 4, figsize=(14, 4.2), sharey=True)
     for ax, k in zip(axes, q):
         for m, colour, name in (("dcdem", DCDEM, "DCDEM"), ("dem", DEM, "DEM")):
-            ax.plot(sh[m]["profiles"]["mean"][k], sh[m]["y"], "-", color=colour, label=name)
-        edges = sh["dem"]["edges"]
-        for b in np.flatnonzero(sh["dem"]["wall_bins"]):
-            ax.axhspan(edges[b], edges[b + 1], color="0.9", lw=0, zorder=0)
+            mean, se = sh["ensemble"][m]["mean"][k], sh["ensemble"][m]["se"][k]
+            ax.fill_betweenx(sh["y"], mean - 2 * se, mean + 2 * se, color=colour, alpha=0.25, lw=0)
+            ax.plot(mean, sh["y"], "-", color=colour, label=name)
+        _wall_bands(ax, sh)
         ax.set_xlabel(LABELS[k])
         ax.grid(alpha=0.3)
+        ax.ticklabel_format(axis="x", style="sci", scilimits=(-3, 3))
     axes[0].set_ylabel("y (m)")
     axes[0].legend()
-    fig.suptitle("Shear cell: DCDEM against DEM (grey bands: the near-wall bins of the claims table)", fontsize=10)
+    fig.suptitle(f"Shear cell: DCDEM against DEM, mean of {len(sh['plan'].seeds)} seeds +-2 standard errors "
+                 "(grey rows: the near-wall bins of the claims)", fontsize=10)
+    fig.tight_layout()
     return _save(fig, out, "shear_profiles_dcdem_vs_dem.png")
 
 
+STEADY_LABELS = {"kinetic_energy": "kinetic energy per grain (J)", "velocity_x": "near-wall |V_x| (m/s)",
+                 "temperature": "near-wall temperature (m^2/s^2)", "solid_fraction": "near-wall solid fraction",
+                 "spin": "near-wall |spin| (rad/s)"}
+
+
 def steady(out, sh):
-    """Kinetic energy and near-wall values against time: the approach to steady state."""
+    """The approach to steady state: top, the ensemble's mean over seeds (+-2 standard errors)
+    of each quantity of the steady test, with the averaging window shaded; bottom, the long
+    runs to their end, with their own steady start marked."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    plan = sh["plan"]
+    names = list(STEADY_LABELS)
+    rows = 2 if sh["long"] else 1
+    fig, axes = plt.subplots(rows, len(names), figsize=(3.3 * len(names), 3.2 * rows), squeeze=False)
+    w = sh["window"]
     for m, colour, name in (("dcdem", DCDEM, "DCDEM"), ("dem", DEM, "DEM")):
-        d = sh[m]
-        axes[0].plot(d["energy"]["time"], d["energy"]["kinetic"], color=colour, label=name)
-        axes[1].plot(d["window_time"], d["near_wall"]["velocity_x"], "o-", ms=3, color=colour, label=name)
-        axes[2].plot(d["window_time"], d["near_wall"]["temperature"], "o-", ms=3, color=colour, label=name)
-    # short labels: a long one runs into the title on a 3.6 in high figure
-    for ax, what in zip(axes, ("kinetic energy per grain (J)", "near-wall |V_x| (m/s)",
-                               "near-wall temperature (m^2/s^2)")):
-        ax.axvspan(sh["dem"]["t_end"] - plan.average, sh["dem"]["t_end"], color="0.9", zorder=0)
+        for ax, k in zip(axes[0], names):
+            x = sh["steady_series"][(m, k)]
+            t = sh["steady_grids"][(m, k)]
+            mean, se = x.mean(axis=0), x.std(axis=0, ddof=1) / np.sqrt(len(x))
+            ax.fill_between(t, mean - 2 * se, mean + 2 * se, color=colour, alpha=0.25, lw=0)
+            ax.plot(t, mean, "-", color=colour, lw=1.2, label=f"{name}, {len(x)} seeds")
+        for seed, res in sh["long"].items():
+            r = res["series"][m]
+            for ax, k in zip(axes[1], names):
+                t = r["energy_time"] if k == "kinetic_energy" else r["time"]
+                x = r["kinetic_energy"] if k == "kinetic_energy" else r["near_wall"][k]
+                ax.plot(t, x, "-", color=colour, lw=0.7, label=f"{name}, seed {seed}")
+                start = res["settle"][m].start
+                if start is not None:
+                    ax.axvline(start, color=colour, ls="--", lw=0.8)
+    for ax, k in zip(axes[0], names):
+        ax.axvspan(w["start"], w["end"], color="0.88" if w["steady"] else "mistyrose", zorder=0)
+        ax.set_title(STEADY_LABELS[k], fontsize=9, pad=14)
         ax.set_xlabel("t (s)")
-        ax.set_ylabel(what)
         ax.grid(alpha=0.3)
-    axes[0].legend()
-    fig.suptitle("Shear cell: approach to steady state (points: profile windows; shaded: the averaging period)",
-                 fontsize=10)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+    for ax, k in zip(axes[1] if rows == 2 else [], names):
+        ax.axvspan(w["start"], w["end"], color="0.88" if w["steady"] else "mistyrose", zorder=0)
+        ax.set_xlabel("t (s)")
+        ax.grid(alpha=0.3)
+        ax.ticklabel_format(axis="y", style="sci", scilimits=(-3, 3))
+    axes[0, 0].legend(fontsize=7)
+    if rows == 2:
+        axes[1, 0].legend(fontsize=7)
+    fig.suptitle("Shear cell: approach to steady state. Top: ensemble mean +-2 standard errors over seeds (shaded: "
+                 f"the averaging window, {'steady' if w['steady'] else 'red: NOT steady'}). Bottom: the long runs "
+                 "(dashed: where each becomes steady)", fontsize=10)
     fig.tight_layout()
     return _save(fig, out, "shear_steady_state.png")
+
+
+def ratios(out, sh):
+    """Every seed's DCDEM/DEM ratio of each near-wall claim, and the mean with its 95% interval."""
+    plt = _plt()
+    from .paper_criteria import LARGER
+    fig, ax = plt.subplots(figsize=(6.5, 3.6))
+    names = {"velocity_x": "|V_x|", "temperature": "temperature", "spin": "|spin|"}
+    for i, k in enumerate(LARGER):
+        c = sh["claims"][k]
+        r = np.asarray(c["ratios"])
+        jitter = np.linspace(-0.12, 0.12, len(r)) if len(r) > 1 else np.zeros(1)
+        ax.plot(i + jitter, r, "o", ms=4, color="0.55", label="one seed" if i == 0 else None)
+        colour = "tab:blue" if c["low"] > 1 else ("tab:orange" if c["high"] < 1 else "0.2")
+        ax.errorbar(i + 0.3, c["mean"], yerr=[[c["mean"] - c["low"]], [c["high"] - c["mean"]]], fmt="s",
+                    color=colour, capsize=5, ms=6, label="mean, 95% interval" if i == 0 else None)
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(range(len(LARGER)), [f"near-wall {names[k]}" for k in LARGER])
+    ax.set_ylabel("DCDEM / DEM")
+    ax.set_xlim(-0.5, len(LARGER) - 0.3)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    w = sh["window"]
+    ax.set_title(f"Shear cell, {len(sh['plan'].seeds)} seeds, averaged {w['start']:g}-{w['end']:g} s"
+                 + ("" if w["steady"] else " (not steady)"), fontsize=10)
+    fig.tight_layout()
+    return _save(fig, out, "shear_ratios.png")
