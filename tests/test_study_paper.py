@@ -1,5 +1,6 @@
 """The paper study as a user runs it: `python -m pdcdem study paper --quick` writes a report
-whose numbers are finite, whose figures exist and whose CSVs parse (issue 5)."""
+whose numbers are finite, whose figures exist and whose CSVs parse (issue 5), with the shear
+cell judged over an ensemble of seeds (issue 20); and the ensemble criteria on made-up seeds."""
 import csv
 import math
 import os
@@ -8,11 +9,15 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
+from pdcdem.studies import paper_criteria as crit
+
 ROOT = Path(__file__).resolve().parents[1]
-# The quick study runs ~20 impacts and 2 x 10 s of shear cell, two at a time: a few minutes on an
-# idle machine, but it was seen to take 15 min on a shared one; a slow machine should not fail it.
+# The quick study runs ~25 impacts and 2 seeds x 2 methods of 10 s of shear cell (seed 1 to 20 s),
+# two at a time: about a minute on an idle machine, but several on a shared one; a slow machine
+# should not fail it.
 pytestmark = pytest.mark.timeout(2400)
 
 
@@ -35,9 +40,14 @@ def test_report_has_every_section_and_only_finite_numbers(quick):
     folder, stdout = quick
     report = (folder / "report.md").read_text()
     assert "claims agree" in stdout
-    for section in ("## The paper's claims", "## Oblique impact", "## Normal impact", "## Soft oblique impact",
-                    "## Shear cell", "## Runs"):
+    for section in ("## Summary", "## The paper's claims", "## Oblique impact", "## Normal impact",
+                    "## Soft oblique impact", "## Shear cell", "### Steady state", "### The claims over the ensemble",
+                    "## Runs"):
         assert section in report
+    # the summary comes first, and the plan line states the ensemble and the window
+    assert report.index("## Summary") < report.index("| command |")
+    assert "2 seeds x (DEM, DCDEM) of 10 s" in report and "averaged over 6-10 s" in report
+    assert "SPEC" not in report and "docs/model.md" in report
     assert "python -m pdcdem study paper --quick" in report  # the header says how it was made
     # not the commit hash, which can read as a number ("commit 2e76763" is 2 x 10^76763)
     bad = [n for n in _numbers(re.sub(r"commit [0-9a-f]+", "commit", report)) if not math.isfinite(float(n))]
@@ -56,8 +66,8 @@ def test_every_figure_in_the_report_was_written(quick):
 def test_csvs_parse_and_claims_have_finite_values(quick):
     folder, _ = quick
     names = sorted(p.name for p in folder.glob("*.csv"))
-    assert {"claims.csv", "impact_summary.csv", "normal_stiffness.csv", "soft_impact.csv",
-            "shear_profiles.csv"} <= set(names)
+    assert {"claims.csv", "impact_summary.csv", "normal_stiffness.csv", "soft_impact.csv", "shear_profiles.csv",
+            "shear_seeds.csv", "shear_ensemble.csv", "shear_steady.csv", "shear_windows.csv"} <= set(names)
     for name in names:
         with open(folder / name, newline="") as f:
             rows = list(csv.reader(f))
@@ -76,3 +86,67 @@ def test_csvs_parse_and_claims_have_finite_values(quick):
         prof = list(csv.DictReader(f))
     assert {r["method"] for r in prof} == {"dcdem", "dem"}
     assert all(math.isfinite(float(r["velocity_x"])) for r in prof)
+
+
+def test_every_seeds_values_and_the_ensemble_interval_are_written(quick):
+    folder, _ = quick
+    with open(folder / "shear_seeds.csv", newline="") as f:
+        seeds = list(csv.DictReader(f))
+    vx = {r["seed"]: r for r in seeds if r["quantity"] == "near_wall_velocity_x"}
+    assert set(vx) == {"1", "2"}
+    ratios = [float(r["dcdem_over_dem"]) for r in vx.values()]
+    for r in vx.values():
+        assert float(r["dcdem_over_dem"]) == pytest.approx(float(r["dcdem"]) / float(r["dem"]), rel=1e-5)
+        assert 0.1 < float(r["dem"]) < 0.5  # |V_x| near walls moving at 0.5 m/s
+    with open(folder / "shear_ensemble.csv", newline="") as f:
+        ens = {r["claim"]: r for r in csv.DictReader(f)}
+    c = ens["larger near-wall velocity_x with DCDEM"]
+    # the ensemble row is the mean of the per-seed ratios, its interval the t interval (1 dof)
+    assert float(c["value"]) == pytest.approx(np.mean(ratios), rel=1e-5)
+    se = np.std(ratios, ddof=1) / np.sqrt(2)
+    assert float(c["low_95"]) == pytest.approx(np.mean(ratios) - 12.706 * se, rel=1e-4, abs=1e-5)
+    assert c["agree"] == ("yes" if float(c["low_95"]) > 1 else "no")
+    with open(folder / "shear_steady.csv", newline="") as f:
+        tests = list(csv.DictReader(f))
+    assert {r["runs"] for r in tests} == {"ensemble", "seed 1"}
+    assert {r["quantity"] for r in tests} == set(crit.STEADY_SERIES)
+    # 10 s of shear from the linear profile: the kinetic energy still falls in every window tested
+    assert all(r["steady"] == "no" for r in tests if r["quantity"] == "kinetic_energy" and r["runs"] == "ensemble")
+
+
+# ----------------------------------------------------------------- the criteria on made-up seeds
+def test_larger_agrees_only_when_the_interval_lies_above_one():
+    dem = np.ones(8)
+    clear = crit.ratio_interval(1.10 + 0.01 * np.arange(8), dem)
+    assert clear["mean"] == pytest.approx(1.135) and crit.larger(clear)
+    # the issue's three seeds: 1.045, 0.996, 1.067 (|V_x|): the mean is above 1, the interval is not
+    three = crit.ratio_interval([1.045, 0.996, 1.067], [1.0, 1.0, 1.0])
+    assert three["mean"] == pytest.approx(1.036) and three["low"] < 1 < three["high"] and not crit.larger(three)
+    assert three["se"] == pytest.approx(np.std([1.045, 0.996, 1.067], ddof=1) / np.sqrt(3))
+    assert three["high"] - three["mean"] == pytest.approx(4.303 * three["se"])
+    below = crit.ratio_interval(0.9 + 0.01 * np.arange(8), dem)
+    assert below["high"] < 1 and not crit.larger(below)
+
+
+def test_the_volume_fraction_difference_and_its_bootstrap_interval():
+    y = np.linspace(0, 1, 25)
+    base = 0.45 + 0.05 * np.cos(2 * np.pi * y)
+    rng = np.random.default_rng(0)
+    same = [base + 0.002 * rng.normal(size=25) for _ in range(8)]
+    other = [base + 0.002 * rng.normal(size=25) for _ in range(8)]
+    d = crit.solid_fraction_difference(same, other)
+    assert d["value"] < 0.01 and d["low"] <= d["value"] <= d["high"] < crit.MINOR_FRACTION and crit.minor(d)
+    assert crit.solid_fraction_difference(same, other) == d  # a fixed generator: the same interval
+    shifted = [p + 0.07 for p in other]  # 0.07 on a mean of ~0.5: 14% of the fraction
+    big = crit.solid_fraction_difference(same, shifted)
+    assert big["value"] == pytest.approx(0.07 / np.mean(shifted), rel=0.05) and not crit.minor(big)
+
+
+def test_the_averaging_window_falls_back_to_the_last_seconds_when_nothing_is_steady():
+    assert crit.averaging_window(250.0, 400.0, 100.0) == (250.0, 400.0, True)
+    assert crit.averaging_window(None, 400.0, 100.0) == (300.0, 400.0, False)
+    y = np.linspace(0.02, 0.98, 25)
+    wall = crit.near_wall_bins(y, 1.0, 0.02)  # within 2 diameters = 0.08 m of a wall
+    assert wall.sum() == 4 and wall[0] and wall[1] and wall[-1] and not wall[2]
+    prof = np.array([-0.4, -0.3, 0.0, 0.3, 0.4])
+    assert crit.near_wall(prof, np.array([1, 1, 0, 1, 1], bool), "velocity_x") == pytest.approx(0.35)

@@ -13,7 +13,8 @@ import importlib
 
 # name -> (module, one-line help). Add a study by adding a line.
 STUDIES = {
-    "paper": ("pdcdem.studies.paper", "reproduce the paper: impacts and shear cell, DEM vs DCDEM -> docs/paper/"),
+    "paper": ("pdcdem.studies.paper", "reproduce the paper: impacts and an ensemble of shear cells, DEM vs DCDEM "
+              "-> out/paper/PLAN/report (maintainers: -o docs/paper)"),
     "accuracy": ("pdcdem.studies.accuracy", "error against run time (work-precision), convergence orders, energy "
                  "ledger -> docs/accuracy/"),
     "stability": ("pdcdem.studies.stability", "stiff springs, critical time step, extreme cases, guard cost "

@@ -1,20 +1,25 @@
 """Does pdcdem reproduce the paper? The paper's cases, DEM against DCDEM, as one command.
 
-    python -m pdcdem study paper [--quick] [-o docs/paper] [--runs out/paper/PLAN] [--reuse]
+    python -m pdcdem study paper [--quick] [-o DIR] [--runs DIR] [--reuse | --resume]
 
-Runs, each a `pdcdem run` command line (listed in the report), read back from its HDF5 file:
+The study as data: the plans (PLANS), the runs (each a `pdcdem run` command line, listed in
+the report), and the driver that runs them, two at a time, and hands what they wrote to the
+analysis (paper_analysis, with the shear cell's criteria in paper_criteria), the figures
+(paper_figures) and the report (paper_report). Runs:
 - oblique impact, theta = 10 deg: DEM and DCDEM at Np = 30, 150, 300 (paper Figs. 5-9), and
   again with the surface forces saved at the time of maximum overlap (points in contact);
 - normal impact: DEM and DCDEM at Np = 50, 300, 900 (Fig. 10), effective stiffness;
 - soft oblique impact, theta = 20 deg, k_n = 0.5 MN/m (Fig. 14);
-- shear cell, DEM and DCDEM (Np = 90), one rank each and side by side, with binned profiles
-  (Figs. 12-13).
-Every parameter comes from the built-in scenes; the study only sets the method, Np, run
-lengths and what is recorded. The impacts are the same in every plan (a few seconds); the
-plans differ in the length of the shear-cell runs.
+- shear cell, DEM and DCDEM (Np = 90) for each seed of the plan's ensemble, one rank each and
+  side by side, with binned profiles (Figs. 12-13); some seeds run on to see whether the cell
+  becomes statistically steady.
+Every parameter comes from the built-in scenes; the study sets only the method, Np, the seed,
+run lengths and what is recorded. The impacts are the same in every plan (a few seconds).
 
-Writes to the report folder: report.md, PNG figures, the numbers as CSV (claims.csv has one
-row per quantitative claim of the paper with our value and whether it agrees).
+Writes to the report folder (default out/paper/PLAN/report, outside the tracked tree; the
+tracked docs/paper is regenerated with -o docs/paper): report.md, PNG figures, the numbers as
+CSV (claims.csv has one row per quantitative claim of the paper with our value and whether it
+agrees; shear_seeds.csv every seed's values).
 """
 from __future__ import annotations
 
