@@ -251,8 +251,13 @@ def criteria_line(manifest) -> str:
                 else ", AFTER these runs started")
     except (KeyError, ValueError):
         pass
+    from .paper import criteria_commit
+    now = criteria_commit()
+    later = (f"; changed since in commit {now['commit']} ({now['time']}), which analysed these runs: "
+             f"`git log {c['commit']}..{now['commit']} -- {' '.join(c['files'])}` shows how"
+             if now["commit"] not in (c["commit"], "unknown") else "")
     return (f"the shear-cell criteria ({', '.join(c['files'])}) last changed in commit {c['commit']}{when}"
-            + ("; the working tree changed them when the runs started" if c.get("uncommitted") else ""))
+            + ("; the working tree changed them when the runs started" if c.get("uncommitted") else "") + later)
 
 
 def summary(claim_rows, sh, plan) -> list[str]:
