@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from . import paper_criteria as crit
-from .paper_analysis import NORMAL_POINTS, OBLIQUE_POINTS, SHEAR_QUANTITIES, shear_label
+from .paper_analysis import NORMAL_POINTS, OBLIQUE_POINTS, SHEAR_QUANTITIES, long_label, shear_label
 from .paper_analysis import analyse_normal, analyse_oblique, analyse_shear, analyse_soft, claims
 from .runner import ROOT, Run, StudyError, cpu_model
 
@@ -133,19 +133,32 @@ def peak_runs(first: dict[str, dict]) -> list[Run]:
 
 
 def shear_runs(plan: Plan) -> list[Run]:
-    """DCDEM and DEM for every seed, the long ones first so that they start at once; one rank
-    each, two side by side: 357 grains run faster on one rank than on two (docs/bench.md: for
-    so few grains the halo exchange and the guard's reduction cost more than half the work
-    saves), and the result is the same bits on any number of ranks."""
+    """DCDEM and DEM for every seed to the ensemble's length; one rank each, two side by side:
+    357 grains run faster on one rank than on two (docs/bench.md: for so few grains the halo
+    exchange and the guard's reduction cost more than half the work saves), and the result is
+    the same bits on any number of ranks."""
     runs = []
-    for seed in sorted(plan.seeds, key=lambda s: s not in plan.long_seeds):
-        t_end = plan.long_time if seed in plan.long_seeds else plan.shear_time
-        common = {"scene.seed": seed, "time.t_end": t_end, "output.profiles": True,
+    for seed in plan.seeds:
+        common = {"scene.seed": seed, "time.t_end": plan.shear_time, "output.profiles": True,
                   "output.profile_window": plan.window, "output.snapshot_every": plan.snapshot_every,
                   "output.progress": False}
         runs += [Run(shear_label("dcdem", seed), "shear_cell", dict(common)),
                  Run(shear_label("dem", seed), "shear_cell", dict(common, **{"scene.method": "dem"}))]
     return runs
+
+
+def long_runs(plan: Plan) -> list[Run]:
+    """The long seeds' runs continued from the ensemble's end to `long_time` (a restart from
+    the checkpoint at `shear_time`, exact: the same bits as one run to `long_time`). They come
+    after the whole ensemble, so that a study cut short still has its ensemble."""
+    out = []
+    for r in shear_runs(plan):
+        seed = r.overrides["scene.seed"]
+        if seed in plan.long_seeds:
+            method = r.overrides.get("scene.method", "dcdem")
+            out.append(Run(long_label(method, seed), r.scene, r.overrides | {"time.t_end": plan.long_time},
+                           continues=r.label))
+    return out
 
 
 # -------------------------------------------------------------------------------- output
@@ -382,9 +395,11 @@ def main(args) -> int:
             """Run r and enter it in the manifest at once, so that --resume keeps it."""
             r.execute(runs_dir, resume=args.resume)
             with lock:
+                # a continuation's log holds its base's segments too: count only its own here
+                wall = r.wall - manifest["runs"][r.continues]["wall"] if r.continues else r.wall
                 manifest["runs"][r.label] = {"command": r.shown(Path("out/paper") / plan.name.rstrip("*") / r.label),
-                                             "ranks": r.ranks, "wall": r.wall, "segments": r.segments,
-                                             "scene_name": r.scene_name}
+                                             "ranks": r.ranks, "wall": wall, "segments": r.segments,
+                                             "scene_name": r.scene_name, "continues": r.continues}
                 manifest_path.write_text(json.dumps(manifest, indent=1))
 
         def execute(batch, parallel=1):
@@ -406,19 +421,33 @@ def main(args) -> int:
         execute(impact_runs(), cores)
         execute(peak_runs(runs), cores)
         execute(shear_runs(plan), cores)
+        if plan.long_seeds:
+            # a report of the ensemble now: the long runs take as long again
+            manifest["elapsed"] = manifest.get("elapsed", 0.0) + time.perf_counter() - t_start
+            t_start = time.perf_counter()
+            manifest["wall"] = sum(e["wall"] for e in manifest["runs"].values())
+            write_report(out, manifest, plan, runs, long_done=False)
+            execute(long_runs(plan), cores)
         manifest["wall"] = sum(e["wall"] for e in manifest["runs"].values())
         manifest["elapsed"] = manifest.get("elapsed", 0.0) + time.perf_counter() - t_start
         manifest["finished"] = now()
         manifest_path.write_text(json.dumps(manifest, indent=1))
 
+    write_report(out, manifest, plan, runs, long_done=True)
+    return 0
+
+
+def write_report(out: Path, manifest, plan, runs, long_done: bool):
+    """Analyse the runs, draw the figures, write the CSVs and the report; `long_done` False:
+    the long runs are not there yet (the ensemble's report, made while they run)."""
     ob, nm, soft = analyse_oblique(runs), analyse_normal(runs), analyse_soft(runs)
     var = analyse_oblique(runs, "_variant"), analyse_normal(runs, "_variant"), analyse_soft(runs, "_variant")
-    sh = analyse_shear(runs, plan) if shear_label("dcdem", plan.seeds[0]) in runs else None
+    sh = analyse_shear(runs, plan, long_done) if shear_label("dcdem", plan.seeds[0]) in runs else None
     claim_rows = claims(ob, nm, soft, sh, var)
     from . import paper_figures, paper_report
     figures = paper_figures.make_all(out, runs, ob, nm, soft, sh)
     csvs = write_tables(out, runs, ob, nm, soft, sh, claim_rows, list(manifest["runs"]))
     report = paper_report.write(out, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures, csvs, runs)
     n_yes = sum(r["agree"] == "yes" for r in claim_rows)
-    print(f"paper study: {n_yes} of {len(claim_rows)} claims agree; report {report}")
-    return 0
+    print(f"paper study: {n_yes} of {len(claim_rows)} claims agree; report {report}"
+          + ("" if long_done else " (the ensemble; the long runs follow)"), flush=True)

@@ -233,7 +233,7 @@ def _window_mean(s, start, end, window) -> dict:
             "kinetic_energy": float(np.mean(ke)), "windows": int(sel.sum())}
 
 
-def analyse_shear(runs, plan) -> dict:
+def analyse_shear(runs, plan, long_done: bool = True) -> dict:
     """The ensemble: every seed of both methods cut at the plan's shear time; the steady test
     over seeds; per-seed averages over the averaging window and the claims' intervals; and
     the long runs, each tested on its own, with their late level against the window's."""
@@ -273,7 +273,8 @@ def analyse_shear(runs, plan) -> dict:
            "lost_centre": {s: lost_centre_warning(runs[shear_label("dcdem", s)]) for s in plan.seeds},
            "profile_every": float(run0["scene"]["output"]["profile_every"]),
            "snapshot": {m: _last_snapshot(runs[shear_label(m, plan.seeds[0])], plan.shear_time) for m in methods}}
-    out["long"] = analyse_long(runs, plan, out)
+    out["long"] = analyse_long(runs, plan, out) if long_done else {}
+    out["long_pending"] = bool(plan.long_seeds) and not long_done
     return out
 
 
@@ -292,7 +293,7 @@ def analyse_long(runs, plan, sh) -> dict:
         return out
     starts = np.arange(0.0, plan.long_time - plan.long_min_window + 1e-9, plan.start_step)
     for s in plan.long_seeds:
-        runs_s = {m: shear_series(runs[shear_label(m, s)], plan.long_time, plan.window) for m in sh["methods"]}
+        runs_s = {m: shear_series(runs[long_label(m, s)], plan.long_time, plan.window) for m in sh["methods"]}
         res = {"series": runs_s, "settle": {}, "late": {}, "change": {}}
         for m, r in runs_s.items():
             series = {q: (r["kinetic_energy"] if q == "kinetic_energy" else r["near_wall"][q]) for q in crit.STEADY_SERIES}
@@ -320,6 +321,11 @@ def analyse_long(runs, plan, sh) -> dict:
 
 def shear_label(method: str, seed: int) -> str:
     return f"shear_{method}_s{seed}"
+
+
+def long_label(method: str, seed: int) -> str:
+    """The run of `seed` continued from the ensemble's end to the plan's long time."""
+    return f"shear_{method}_s{seed}_long"
 
 
 # ----------------------------------------------------------------------------------- claims

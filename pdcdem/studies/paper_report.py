@@ -3,12 +3,11 @@ its end (the same invocation of the study); statements that depend on a number a
 from that number, not written in advance."""
 from __future__ import annotations
 
+import datetime
+import os
 from pathlib import Path
 
 import numpy as np
-
-import datetime
-import os
 
 from . import paper_criteria as crit
 from .paper import PLANS, VARIANT_NAME
@@ -30,7 +29,10 @@ def _speeds(runs, manifest) -> dict:
     out = {}
     for m in ("dcdem", "dem"):
         labs = [lab for lab in manifest["runs"] if lab.startswith(f"shear_{m}_")]
-        sim = sum(float(runs[lab]["profiles"]["time"][-1]) for lab in labs)
+        # a continuation simulated only from its base's end
+        sim = sum(float(runs[lab]["profiles"]["time"][-1]) - (float(runs[e["continues"]]["profiles"]["time"][-1])
+                                                              if e.get("continues") else 0.0)
+                  for lab, e in ((lab, manifest["runs"][lab]) for lab in labs))
         out[m] = sim / sum(manifest["runs"][lab]["wall"] for lab in labs) if labs else float("nan")
     return out
 
@@ -211,9 +213,11 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
               "snapshots and profiles this report reads. `_peak` runs repeat a DCDEM impact with the surface "
               "forces saved at the time of maximum overlap found by the first run.\n",
               _table(("run", "command", "wall (s)"),
-                     [(lab, f"`{e['command']}`" + (f" (stopped by a SIGTERM and continued from its checkpoint with "
-                                                   f"`--restart`: {e['segments']} segments)" if e.get("segments", 1) > 1
-                                                   else ""), f"{e['wall']:.1f}")
+                     [(lab, f"`{e['command']}`" + (
+                         f" (continues {e['continues']} from its last checkpoint: the same bits as one run)"
+                         if e.get("continues") else
+                         f" (stopped by a SIGTERM and continued from its checkpoint with `--restart`: {e['segments']} "
+                         "segments)" if e.get("segments", 1) > 1 else ""), f"{e['wall']:.1f}")
                       for lab, e in manifest["runs"].items()]), "",
               "## Reproducing\n", *reproducing(runs, manifest, plan), "",
               "## Files\n",
@@ -297,6 +301,10 @@ def summary(claim_rows, sh, plan) -> list[str]:
         out.append(f"- **The cell is not steady by {w['end']:g} s**: over every window of at least "
                    f"{plan.min_window:g} s the ensemble still drifts beyond its error bar, so the shear-cell verdicts "
                    f"describe the transient's last {w['end'] - w['start']:g} s, not a steady state.")
+    if sh.get("long_pending"):
+        out.append(f"- The long run{'s' * (len(plan.long_seeds) > 1)} (seed {', '.join(map(str, plan.long_seeds))} "
+                   f"to {plan.long_time:g} s) had not finished when this report was written: it says nothing yet "
+                   f"about the cell after {plan.shear_time:g} s.")
     for seed, res in sh["long"].items():
         if res["late_start"] is not None:
             ch = res["change"]

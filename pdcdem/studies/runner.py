@@ -60,6 +60,7 @@ class Run:
     ranks: int = 1
     wall: float = float("nan")  # seconds over all segments, filled in by execute()
     segments: int = 0
+    continues: str = ""  # label of a finished run this one extends from its last checkpoint (a longer t_end)
 
     def command(self, out_dir: Path, python: str = "python", restart: Path | None = None) -> list[str]:
         args = [python, "-m", "pdcdem", "run", self.scene]
@@ -71,7 +72,12 @@ class Run:
         return args
 
     def shown(self, out_dir: Path) -> str:
-        """The command as a user types it (generic launcher and interpreter names)."""
+        """The command as a user types it (generic launcher and interpreter names); a run that
+        continues another is a copy of that one's folder and a restart from its checkpoint."""
+        if self.continues:
+            base = out_dir.parent / self.continues
+            return (f"cp -r {shlex.quote(str(base))} {shlex.quote(str(out_dir))} && "
+                    + shlex.join(self.command(out_dir, restart=out_dir / f"{self.scene_name}.checkpoint.h5")))
         return shlex.join(self.command(out_dir))
 
     def h5(self, runs_dir: Path) -> Path:
@@ -110,12 +116,21 @@ class Run:
         return walls + ([pending] if pending is not None else [])
 
     def execute(self, runs_dir: Path, log=print, resume: bool = False) -> Path:
-        """Run it; with `resume`, a run stopped by a SIGTERM continues from its checkpoint.
-        A run that stops before its end (SIGTERM) raises StudyError: it is not a result."""
+        """Run it; with `resume`, a run stopped by a SIGTERM continues from its checkpoint; a
+        run that `continues` another starts from a copy of that one's folder and checkpoint
+        (and, resumed, from its own). A run that stops before its end (SIGTERM) raises
+        StudyError: it is not a result."""
         out = runs_dir / self.label
+        if self.continues and not self.h5(runs_dir).is_file():
+            # a copy of the finished run's folder, continued in place: restarts are exact, so the
+            # result is the same bits as one run to the longer t_end, and the shorter run stays
+            base = runs_dir / self.continues
+            if not (base / f"{self.scene_name}.checkpoint.h5").is_file():
+                raise StudyError(f"run {self.label} continues {self.continues}, which has no checkpoint in {base}")
+            shutil.copytree(base, out, dirs_exist_ok=True)
         out.mkdir(parents=True, exist_ok=True)
-        restart = resume and self.h5(runs_dir).is_file() and self.checkpoint(runs_dir).is_file() \
-            and bool(self.stopped(runs_dir))
+        restart = self.h5(runs_dir).is_file() and self.checkpoint(runs_dir).is_file() and (
+            bool(self.continues) or resume and bool(self.stopped(runs_dir)))
         args = self.command(out, sys.executable, self.checkpoint(runs_dir) if restart else None)
         if self.ranks > 1:
             args = launcher() + args[1:]
