@@ -191,7 +191,7 @@ def shear_series(run, t_max: float, window: float) -> dict:
     y = 0.5 * (edges[1:] + edges[:-1])
     wall = crit.near_wall_bins(y, float(edges[-1] - edges[0]), float(run["scene"]["grains"]["radius"]))
     snap = run["snapshots"]
-    ks = snap["time"] < t_max + 1e-6 * max(t_max, 1.0)
+    ks = snap["time"] < t_max + 0.5 * window  # the snapshot at t_max falls a few steps after it
     m, j = grain_mass(run, snap["radius"][0])
     ke = 0.5 * (np.sum(m * np.sum(snap["velocity"][ks] ** 2, axis=-1), axis=1) + np.sum(j * snap["spin"][ks] ** 2, axis=1))
     return {"time": p["time"][keep], "y": y, "edges": edges, "wall": wall,
@@ -228,7 +228,7 @@ def _window_mean(s, start, end, window) -> dict:
     windows hold equal sample counts), their near-wall values, and the mean kinetic energy."""
     sel = (s["time"] > start + 0.5 * window) & (s["time"] < end + 0.5 * window)
     prof = {q: np.mean(s["profiles"][q][sel], axis=0) for q in SHEAR_QUANTITIES}
-    ke = s["kinetic_energy"][(s["energy_time"] >= start) & (s["energy_time"] <= end + 1e-9)]
+    ke = s["kinetic_energy"][(s["energy_time"] >= start) & (s["energy_time"] < end + 0.5 * window)]
     return {"profiles": prof, "near_wall": {q: float(crit.near_wall(prof[q], s["wall"], q)) for q in SHEAR_QUANTITIES},
             "kinetic_energy": float(np.mean(ke)), "windows": int(sel.sum())}
 
