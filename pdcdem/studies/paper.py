@@ -369,11 +369,26 @@ def main(args) -> int:
         if earlier is None:
             raise StudyError(f"--reuse: no earlier study in {runs_dir} (no manifest.json)")
         manifest = earlier
-        if "finished" not in manifest:
-            raise StudyError(f"--reuse: the study in {runs_dir} did not finish; continue it with --resume")
+        ensemble = [r.label for r in impact_runs() + shear_runs(plan)]
+        if "finished" not in manifest and not all(lab in manifest["runs"] for lab in ensemble):
+            raise StudyError(f"--reuse: the study in {runs_dir} did not finish its ensemble; continue it with --resume")
         print(f"paper study: analysing the runs of {manifest['started']} in {runs_dir}")
         runs = {lab: read_run(runs_dir / lab / f"{e['scene_name']}.h5") for lab, e in manifest["runs"].items()}
         manifest["remade"] = f"{now()} by commit {machine()['commit']} (`--reuse`)"
+        if "finished" not in manifest:
+            # the ensemble is complete, the long runs are not: report them as far as they got
+            # (stopped by a SIGTERM, they continue with --resume)
+            for r in long_runs(plan):
+                if r.label not in runs and r.h5(runs_dir).is_file():
+                    runs[r.label] = read_run(r.h5(runs_dir))
+                    manifest["runs"][r.label] = {"command": r.shown(Path("out/paper") / plan.name.rstrip("*") / r.label),
+                                                 "ranks": r.ranks, "scene_name": r.scene_name, "continues": r.continues,
+                                                 "wall": sum(r.walls(runs_dir)) - manifest["runs"][r.continues]["wall"],
+                                                 "partial": float(runs[r.label]["profiles"]["time"][-1])}
+            if not all(r.label in runs for r in long_runs(plan)):
+                print("paper study: the long runs have not started; reporting the ensemble alone")
+                write_report(out, manifest, plan, runs, long_done=False)
+                return 0
     else:
         runs_dir.mkdir(parents=True, exist_ok=True)
         if args.resume and earlier:

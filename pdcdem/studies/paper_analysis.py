@@ -291,10 +291,14 @@ def analyse_long(runs, plan, sh) -> dict:
     out = {}
     if not plan.long_seeds:
         return out
-    starts = np.arange(0.0, plan.long_time - plan.long_min_window + 1e-9, plan.start_step)
     for s in plan.long_seeds:
         runs_s = {m: shear_series(runs[long_label(m, s)], plan.long_time, plan.window) for m in sh["methods"]}
-        res = {"series": runs_s, "settle": {}, "late": {}, "change": {}}
+        # a long run stopped early (a SIGTERM; --resume continues it) is tested as far as it got
+        reached = min(float(r["time"][-1]) for r in runs_s.values())
+        reached = min(plan.long_time, round(reached / plan.window) * plan.window)
+        runs_s = {m: shear_series(runs[long_label(m, s)], reached, plan.window) for m in sh["methods"]}
+        starts = np.arange(0.0, reached - plan.long_min_window + 1e-9, plan.start_step)
+        res = {"series": runs_s, "settle": {}, "late": {}, "change": {}, "reached": reached}
         for m, r in runs_s.items():
             series = {q: (r["kinetic_energy"] if q == "kinetic_energy" else r["near_wall"][q]) for q in crit.STEADY_SERIES}
             grids = {q: (r["energy_time"] if q == "kinetic_energy" else r["time"]) for q in crit.STEADY_SERIES}
@@ -304,7 +308,7 @@ def analyse_long(runs, plan, sh) -> dict:
             late_start = max(found)
             res["late_start"] = late_start
             for m, r in runs_s.items():
-                late = _window_mean(r, late_start, plan.long_time, plan.window)
+                late = _window_mean(r, late_start, reached, plan.window)
                 here = sh["averages"][m][s]
                 res["late"][m] = late
                 res["change"][m] = {q: late["near_wall"][q] / here["near_wall"][q] - 1 for q in SHEAR_QUANTITIES} | {

@@ -309,19 +309,27 @@ def summary(claim_rows, sh, plan) -> list[str]:
         if res["late_start"] is not None:
             ch = res["change"]
             worst = max(((m, k) for m in ch for k in ch[m]), key=lambda mk: abs(ch[mk[0]][mk[1]]))
-            out.append(f"- Seed {seed}, run to {plan.long_time:g} s, becomes steady from t = {res['late_start']:g} s "
+            out.append(f"- Seed {seed}, run to {_reached(res, plan)}, becomes steady from t = {res['late_start']:g} s "
                        f"(both methods). There its {NAMES[worst[1]]} ({worst[0].upper()}) is "
                        f"{_pct(ch[worst[0]][worst[1]])} from its value over {w['start']:g}-{w['end']:g} s. "
                        f"To average a steady state, run at least {res['late_start'] + plan.min_window:g} s "
                        f"and average from {res['late_start']:g} s.")
         else:
             last = res["last"]
-            out.append(f"- Seed {seed}, run to {plan.long_time:g} s, never becomes steady: over its last "
+            out.append(f"- Seed {seed}, run to {_reached(res, plan)}, never becomes steady: over its last "
                        f"{plan.long_min_window:g} s " + "; ".join(
                            f"{m.upper()} {NAMES[k]} drifts {_pct(d.relative_drift)} (error bar "
                            f"{100 * d.drift_error / d.mean:.1f}%)" for m, t in last.items() for k, d in t.items()
                            if not d.steady) + ".")
     return out
+
+
+def _reached(res, plan) -> str:
+    """How far a long run got: the plan's length, or where it was stopped."""
+    if res["reached"] >= plan.long_time:
+        return f"{plan.long_time:g} s"
+    return (f"{res['reached']:g} s (stopped there, short of the planned {plan.long_time:g} s; `--resume` continues "
+            "it)")
 
 
 def _drift_cell(d) -> str:
@@ -385,14 +393,14 @@ def shear_section(sh, runs, plan, manifest, figures) -> list[str]:
             st_m = res["settle"][m]
             last = st_m.tests[max(st_m.tests)]
             rows.append((f"{m.upper()}, seed {seed}", f"{st_m.start:g} s" if st_m.start is not None else
-                         f"never by {plan.long_time:g} s",
+                         f"never by {res['reached']:g} s",
                          *(_drift_cell(last[k]) for k in crit.STEADY_SERIES)))
-        parts += [f"The long run{'s' * (len(sh['methods']) > 1)} of seed {seed} to {plan.long_time:g} s, each tested "
+        parts += [f"The long run{'s' * (len(sh['methods']) > 1)} of seed {seed} to {_reached(res, plan)}, each tested "
                   f"on its own (errors from its block averages; windows of at least {plan.long_min_window:g} s): "
                   f"the earliest steady start, and the test over the last {plan.long_min_window:g} s:\n",
                   _table(("", "steady from", *(NAMES[k] for k in crit.STEADY_SERIES)), rows), ""]
         if res["late_start"] is not None:
-            parts += [f"From {res['late_start']:g} s to {plan.long_time:g} s (both steady), against the same seed over "
+            parts += [f"From {res['late_start']:g} s to {res['reached']:g} s (both steady), against the same seed over "
                       f"the ensemble's window {w['start']:g}-{w['end']:g} s:\n",
                       _table(("", *(NAMES[k] for k in crit.STEADY_SERIES)),
                              [(m.upper(), *(f"{res['late'][m]['near_wall'][k] if k != 'kinetic_energy' else res['late'][m]['kinetic_energy']:.4g} "
