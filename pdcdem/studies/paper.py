@@ -383,7 +383,9 @@ def main(args) -> int:
                     runs[r.label] = read_run(r.h5(runs_dir))
                     manifest["runs"][r.label] = {"command": r.shown(Path("out/paper") / plan.name.rstrip("*") / r.label),
                                                  "ranks": r.ranks, "scene_name": r.scene_name, "continues": r.continues,
-                                                 "wall": sum(r.walls(runs_dir)) - manifest["runs"][r.continues]["wall"],
+                                                 "wall": _own_wall(r, runs_dir, manifest),
+                                                 "history": r.history(runs_dir),
+                                                 "from_base": _from_base(r, runs_dir),
                                                  "partial": float(runs[r.label]["profiles"]["time"][-1])}
             if not all(r.label in runs for r in long_runs(plan)):
                 print("paper study: the long runs have not started; reporting the ensemble alone")
@@ -411,10 +413,12 @@ def main(args) -> int:
             r.execute(runs_dir, resume=args.resume)
             with lock:
                 # a continuation's log holds its base's segments too: count only its own here
-                wall = r.wall - manifest["runs"][r.continues]["wall"] if r.continues else r.wall
+                wall = _own_wall(r, runs_dir, manifest) if r.continues else r.wall
                 manifest["runs"][r.label] = {"command": r.shown(Path("out/paper") / plan.name.rstrip("*") / r.label),
                                              "ranks": r.ranks, "wall": wall, "segments": r.segments,
-                                             "scene_name": r.scene_name, "continues": r.continues}
+                                             "scene_name": r.scene_name, "continues": r.continues,
+                                             "history": r.history(runs_dir),
+                                             "from_base": _from_base(r, runs_dir) if r.continues else None}
                 manifest_path.write_text(json.dumps(manifest, indent=1))
 
         def execute(batch, parallel=1):
@@ -450,6 +454,20 @@ def main(args) -> int:
 
     write_report(out, manifest, plan, runs, long_done=True)
     return 0
+
+
+def _from_base(r: Run, runs_dir: Path) -> bool:
+    """Whether a continuation's log starts with its base's segments (it was made from a copy
+    of its base's folder), not with a run of its own."""
+    base = Run(r.continues, r.scene).history(runs_dir)
+    return bool(base) and r.history(runs_dir)[:len(base)] == base
+
+
+def _own_wall(r: Run, runs_dir: Path, manifest) -> float:
+    """Wall time of a continuation without its base's segments, which its copied log holds
+    first (a continuation whose log starts otherwise counts every segment)."""
+    skip = len(Run(r.continues, r.scene).history(runs_dir)) if _from_base(r, runs_dir) else 0
+    return float(sum(r.walls(runs_dir)[skip:]))
 
 
 def write_report(out: Path, manifest, plan, runs, long_done: bool):

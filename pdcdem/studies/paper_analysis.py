@@ -292,9 +292,10 @@ def analyse_long(runs, plan, sh) -> dict:
     if not plan.long_seeds:
         return out
     for s in plan.long_seeds:
-        runs_s = {m: shear_series(runs[long_label(m, s)], plan.long_time, plan.window) for m in sh["methods"]}
-        # a long run stopped early (a SIGTERM; --resume continues it) is tested as far as it got
-        reached = min(float(r["time"][-1]) for r in runs_s.values())
+        # a long run stopped early (a SIGTERM; --resume continues it) is tested as far as its
+        # last complete profile window (the stop writes the cut-short one, marked incomplete)
+        last = [runs[long_label(m, s)]["profiles"] for m in sh["methods"]]
+        reached = min(float(p["time"][p["complete"] == 1][-1]) for p in last)
         reached = min(plan.long_time, round(reached / plan.window) * plan.window)
         runs_s = {m: shear_series(runs[long_label(m, s)], reached, plan.window) for m in sh["methods"]}
         starts = np.arange(0.0, reached - plan.long_min_window + 1e-9, plan.start_step)

@@ -214,8 +214,13 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
               "forces saved at the time of maximum overlap found by the first run.\n",
               _table(("run", "command", "wall (s)"),
                      [(lab, f"`{e['command']}`" + (
-                         f" (continues {e['continues']} from its last checkpoint: the same bits as one run)"
-                         if e.get("continues") else
+                         f" (continues {e['continues']} from its last checkpoint: the same bits as one run"
+                         + (f"; stopped at {e['partial']:g} s" if e.get("partial") else "")
+                         + ("" if e.get("from_base", True) else
+                            "; it was not made from a copy of that run but from an identical run of its own, "
+                            "stopped and continued; its segments, from its log: "
+                            + "; then ".join(f"`{h}`" for h in e["history"]))
+                         + ")" if e.get("continues") else
                          f" (stopped by a SIGTERM and continued from its checkpoint with `--restart`: {e['segments']} "
                          "segments)" if e.get("segments", 1) > 1 else ""), f"{e['wall']:.1f}")
                       for lab, e in manifest["runs"].items()]), "",

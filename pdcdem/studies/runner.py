@@ -97,6 +97,13 @@ class Run:
         last = [i for i, line in enumerate(lines) if line.startswith(SEGMENT)]
         return next((line for line in lines[last[-1] if last else 0:] if STOPPED in line), "")
 
+    def history(self, runs_dir: Path) -> list[str]:
+        """The command of each segment of the run, as its log records them (a restart adds one;
+        a run that continues another starts with that one's segments)."""
+        log = runs_dir / self.label / "run.log"
+        lines = log.read_text().splitlines() if log.is_file() else []
+        return [line[len(SEGMENT):].strip() for line in lines if line.startswith(SEGMENT)]
+
     def walls(self, runs_dir: Path) -> list[float]:
         """Wall-clock seconds of each segment of the run (a restart adds one); a segment the
         study did not time (its process was killed) counts the run's own 'done: ... in X s'."""
