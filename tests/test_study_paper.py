@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from pdcdem.analysis import steady
 from pdcdem.studies import paper_criteria as crit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -110,8 +111,14 @@ def test_every_seeds_values_and_the_ensemble_interval_are_written(quick):
         tests = list(csv.DictReader(f))
     assert {r["runs"] for r in tests} == {"ensemble", "seed 1"}
     assert {r["quantity"] for r in tests} == set(crit.STEADY_SERIES)
-    # 10 s of shear from the linear profile: the kinetic energy still falls in every window tested
-    assert all(r["steady"] == "no" for r in tests if r["quantity"] == "kinetic_energy" and r["runs"] == "ensemble")
+    # each verdict is the drift against its 95% interval (Student's t on the error bar's dof)
+    for r in tests:
+        members = int(r["members"])
+        dof = members - 1 if members > 1 else 3  # 3: five block averages of one series
+        assert (r["steady"] == "yes") == (abs(float(r["drift"])) <= steady.t95(dof) * float(r["drift_standard_error"]))
+    # 10 s from the linear profile: the kinetic energy falls, by more than its error bar at the start
+    first = [r for r in tests if r["runs"] == "ensemble" and r["quantity"] == "kinetic_energy" and float(r["start"]) == 0]
+    assert len(first) == 2 and all(float(r["drift"]) < 0 and r["steady"] == "no" for r in first)
 
 
 # ----------------------------------------------------------------- the criteria on made-up seeds
