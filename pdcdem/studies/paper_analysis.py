@@ -294,22 +294,24 @@ def analyse_long(runs, plan, sh) -> dict:
     for s in plan.long_seeds:
         # a long run stopped early (a SIGTERM; --resume continues it) is tested as far as its
         # last complete profile window (the stop writes the cut-short one, marked incomplete)
-        last = [runs[long_label(m, s)]["profiles"] for m in sh["methods"]]
-        reached = min(float(p["time"][p["complete"] == 1][-1]) for p in last)
-        reached = min(plan.long_time, round(reached / plan.window) * plan.window)
-        runs_s = {m: shear_series(runs[long_label(m, s)], reached, plan.window) for m in sh["methods"]}
-        starts = np.arange(0.0, reached - plan.long_min_window + 1e-9, plan.start_step)
-        res = {"series": runs_s, "settle": {}, "late": {}, "change": {}, "reached": reached}
+        by = {}
+        for m in sh["methods"]:
+            p = runs[long_label(m, s)]["profiles"]
+            by[m] = min(plan.long_time, round(float(p["time"][p["complete"] == 1][-1]) / plan.window) * plan.window)
+        reached = min(by.values())
+        runs_s = {m: shear_series(runs[long_label(m, s)], by[m], plan.window) for m in sh["methods"]}
+        res = {"series": runs_s, "settle": {}, "late": {}, "change": {}, "reached": reached, "reached_by": by}
         for m, r in runs_s.items():
             series = {q: (r["kinetic_energy"] if q == "kinetic_energy" else r["near_wall"][q]) for q in crit.STEADY_SERIES}
             grids = {q: (r["energy_time"] if q == "kinetic_energy" else r["time"]) for q in crit.STEADY_SERIES}
+            starts = np.arange(0.0, by[m] - plan.long_min_window + 1e-9, plan.start_step)
             res["settle"][m] = st.settling(grids, series, starts, plan.long_min_window)
         found = [res["settle"][m].start for m in sh["methods"]]
         if all(f is not None for f in found):
             late_start = max(found)
             res["late_start"] = late_start
             for m, r in runs_s.items():
-                late = _window_mean(r, late_start, reached, plan.window)
+                late = _window_mean(r, late_start, by[m], plan.window)
                 here = sh["averages"][m][s]
                 res["late"][m] = late
                 res["change"][m] = {q: late["near_wall"][q] / here["near_wall"][q] - 1 for q in SHEAR_QUANTITIES} | {

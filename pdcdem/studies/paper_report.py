@@ -329,12 +329,14 @@ def summary(claim_rows, sh, plan) -> list[str]:
     return out
 
 
-def _reached(res, plan) -> str:
-    """How far a long run got: the plan's length, or where it was stopped."""
-    if res["reached"] >= plan.long_time:
+def _reached(res, plan, method=None) -> str:
+    """How far a long run (or the pair, if no method) got: the plan's length, or where it was stopped."""
+    by = res["reached_by"]
+    if min(by.values()) >= plan.long_time:
         return f"{plan.long_time:g} s"
-    return (f"{res['reached']:g} s (stopped there, short of the planned {plan.long_time:g} s; `--resume` continues "
-            "it)")
+    where = (f"{by[method]:g} s" if method else
+             " and ".join(f"{by[m]:g} s ({m.upper()})" for m in by) if len(set(by.values())) > 1 else f"{res['reached']:g} s")
+    return f"{where} (stopped there, short of the planned {plan.long_time:g} s; `--resume` continues it)"
 
 
 def _drift_cell(d) -> str:
@@ -398,14 +400,14 @@ def shear_section(sh, runs, plan, manifest, figures) -> list[str]:
             st_m = res["settle"][m]
             last = st_m.tests[max(st_m.tests)]
             rows.append((f"{m.upper()}, seed {seed}", f"{st_m.start:g} s" if st_m.start is not None else
-                         f"never by {res['reached']:g} s",
+                         f"never by {res['reached_by'][m]:g} s",
                          *(_drift_cell(last[k]) for k in crit.STEADY_SERIES)))
         parts += [f"The long run{'s' * (len(sh['methods']) > 1)} of seed {seed} to {_reached(res, plan)}, each tested "
                   f"on its own (errors from its block averages; windows of at least {plan.long_min_window:g} s): "
-                  f"the earliest steady start, and the test over the last {plan.long_min_window:g} s:\n",
+                  f"the earliest steady start, and the test over each run's last {plan.long_min_window:g} s:\n",
                   _table(("", "steady from", *(NAMES[k] for k in crit.STEADY_SERIES)), rows), ""]
         if res["late_start"] is not None:
-            parts += [f"From {res['late_start']:g} s to {res['reached']:g} s (both steady), against the same seed over "
+            parts += [f"From {res['late_start']:g} s to the end (both steady), against the same seed over "
                       f"the ensemble's window {w['start']:g}-{w['end']:g} s:\n",
                       _table(("", *(NAMES[k] for k in crit.STEADY_SERIES)),
                              [(m.upper(), *(f"{res['late'][m]['near_wall'][k] if k != 'kinetic_energy' else res['late'][m]['kinetic_energy']:.4g} "
