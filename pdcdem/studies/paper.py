@@ -289,6 +289,9 @@ def add_arguments(p: argparse.ArgumentParser):
     p.add_argument("--seeds", type=int, default=None, help="override the plan's number of seeds (1, 2, ...)")
     p.add_argument("--shear-time", type=float, default=None, help="override the plan's ensemble run length (s)")
     p.add_argument("--long-time", type=float, default=None, help="override the plan's long-run length (s)")
+    p.add_argument("--parallel", type=int, default=None,
+                   help="runs at a time (default: 2, one per core of a 2-core machine; the results are the same "
+                        "bits at any number)")
     again = p.add_mutually_exclusive_group()
     again.add_argument("--reuse", action="store_true",
                        help="analyse the run files of an earlier study in --runs again instead of running them")
@@ -436,7 +439,8 @@ def main(args) -> int:
             for r in batch:
                 runs[r.label] = read_run(r.h5(runs_dir))
 
-        cores = max(1, min(2, os.cpu_count() or 1))
+        cores = args.parallel or max(1, min(2, os.cpu_count() or 1))
+        manifest.setdefault("parallel", []).append(cores)
         execute(impact_runs(), cores)
         execute(peak_runs(runs), cores)
         execute(shear_runs(plan), cores)

@@ -80,7 +80,8 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                  ("command", f"`{manifest['command']}`"),
                  ("runs made", f"{manifest['started']} to {manifest.get('finished', '?')} ("
                                + (f"{elapsed / 60:.1f} min of wall clock, " if elapsed else "")
-                               + f"{wall / 60:.1f} min summed over the runs, two at a time"
+                               + f"{wall / 60:.1f} min summed over the runs, "
+                               + " then ".join(f"{n} at a time" for n in manifest.get("parallel", [2]))
                                + (f"; interrupted and continued with --resume on {', '.join(manifest['resumed'])}"
                                   if manifest.get("resumed") else "") + ")"),
                  ("machine", f"{m['cores']} cores ({m['cpu']}), {m['system']}, Python {m['python']}; load average "
