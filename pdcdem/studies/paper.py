@@ -366,12 +366,17 @@ def main(args) -> int:
     now = lambda: datetime.datetime.now().astimezone().isoformat(timespec="seconds")  # noqa: E731
     earlier = json.loads(manifest_path.read_text()) if manifest_path.is_file() else None
     plan_json = json.loads(json.dumps(asdict(plan)))  # tuples as JSON lists, as a manifest holds them
-    if (args.reuse or args.resume) and earlier and earlier["plan"] != plan_json:
+    sub = args.reuse and earlier and _sub_ensemble(plan_json, earlier["plan"])
+    if (args.reuse or args.resume) and earlier and earlier["plan"] != plan_json and not sub:
         raise StudyError(f"the runs in {runs_dir} were made with plan {earlier['plan']}, not {asdict(plan)}")
     if args.reuse:
         if earlier is None:
             raise StudyError(f"--reuse: no earlier study in {runs_dir} (no manifest.json)")
         manifest = earlier
+        if sub:
+            # the first seeds of a larger plan whose other seeds had not finished
+            manifest["sub_ensemble"] = {"of": earlier["plan"]["seeds"], "plan": earlier["plan"]["name"]}
+            manifest["plan"] = plan_json
         ensemble = [r.label for r in impact_runs() + shear_runs(plan)]
         if "finished" not in manifest and not all(lab in manifest["runs"] for lab in ensemble):
             raise StudyError(f"--reuse: the study in {runs_dir} did not finish its ensemble; continue it with --resume")
@@ -465,6 +470,14 @@ def _from_base(r: Run, runs_dir: Path) -> bool:
     of its base's folder), not with a run of its own."""
     base = Run(r.continues, r.scene).history(runs_dir)
     return bool(base) and r.history(runs_dir)[:len(base)] == base
+
+
+def _sub_ensemble(plan: dict, earlier: dict) -> bool:
+    """Whether `plan` is the first seeds of `earlier` with everything else the same (the
+    report of a study cut short: --reuse --seeds N)."""
+    same = all(plan[k] == earlier[k] for k in plan if k not in ("name", "note", "seeds", "long_seeds"))
+    return (same and plan["seeds"] == earlier["seeds"][:len(plan["seeds"])] and len(plan["seeds"]) < len(earlier["seeds"])
+            and plan["long_seeds"] == earlier["long_seeds"])
 
 
 def _own_wall(r: Run, runs_dir: Path, manifest) -> float:

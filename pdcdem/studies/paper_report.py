@@ -75,7 +75,7 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
              "soft impacts and the shear cell, DEM against DCDEM. Generated; do not edit: rerun the command. "
              "The model as the code implements it, with every choice the paper leaves open: "
              f"[docs/model.md]({os.path.relpath(ROOT / 'docs' / 'model.md', out)}).\n",
-             "## Summary\n", *summary(claim_rows, sh, plan), "",
+             "## Summary\n", *summary(claim_rows, sh, plan, manifest), "",
              _table(("", ""), [
                  ("command", f"`{manifest['command']}`"),
                  ("runs made", f"{manifest['started']} to {manifest.get('finished', '?')} ("
@@ -96,7 +96,13 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                                  + ("(statistically steady)" if sh["window"]["steady"] else "(**not steady**: a transient)"))
                                 if sh else "not run"),
              ]), ""]
-    if not full:
+    if manifest.get("sub_ensemble"):
+        se = manifest["sub_ensemble"]
+        parts.append(f"> **A study cut short.** It was started with the {se['plan']} plan of {len(se['of'])} seeds; "
+                     f"when this report was made only seeds {', '.join(map(str, plan.seeds))} had finished, and it "
+                     f"judges the shear cell on those {len(plan.seeds)}. `python -m pdcdem study paper --resume` "
+                     "continues the study in its run folder.\n")
+    elif not full:
         parts.append(f"> **This is the {plan.name} run.** The impact results are complete, but the shear cell ran "
                      f"only {len(plan.seeds)} seeds x {plan.shear_time:g} s, so its profiles describe the start of the "
                      "transient, not the paper's steady state, and its claims below are judged on that. The full "
@@ -270,7 +276,7 @@ def criteria_line(manifest) -> str:
             + ("; the working tree changed them when the runs started" if c.get("uncommitted") else "") + later)
 
 
-def summary(claim_rows, sh, plan) -> list[str]:
+def summary(claim_rows, sh, plan, manifest=None) -> list[str]:
     """The opening bullets: what to take away and what to do, each from a measured quantity."""
     impact = [r for r in claim_rows if not r["claim"].startswith("Shear cell")]
     shear = [r for r in claim_rows if r["claim"].startswith("Shear cell")]
@@ -286,6 +292,9 @@ def summary(claim_rows, sh, plan) -> list[str]:
     w = sh["window"]
     cl = sh["claims"]
     n = len(plan.seeds)
+    if manifest and manifest.get("sub_ensemble"):
+        out.append(f"- **{n} of the planned {len(manifest['sub_ensemble']['of'])} seeds**: the study was cut short; "
+                   "its shear-cell verdicts rest on fewer seeds than planned.")
     words = [f"{NAMES[k]} {cl[k]['mean']:.3f} (95% interval {cl[k]['low']:.3f}-{cl[k]['high']:.3f}: "
              f"{_side(cl[k]).split(':')[0]})" for k in crit.LARGER]
     supported = [NAMES[k] for k in crit.LARGER if crit.larger(cl[k])]
