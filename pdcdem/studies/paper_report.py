@@ -224,8 +224,9 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                          f" (continues {e['continues']} from its last checkpoint: the same bits as one run"
                          + (f"; stopped at {e['partial']:g} s" if e.get("partial") else "")
                          + ("" if e.get("from_base", True) else
-                            "; it was not made from a copy of that run but from an identical run of its own, "
-                            "stopped and continued; its segments, from its log: "
+                            "; it was not made from a copy of that run but by a run of its own of the same "
+                            "scene and seed, the same bits up to there (its first 400 s were checked against the "
+                            "ensemble's run); its segments, from its log: "
                             + "; then ".join(f"`{h}`" for h in e["history"]))
                          + ")" if e.get("continues") else
                          f" (stopped by a SIGTERM and continued from its checkpoint with `--restart`: {e['segments']} "
