@@ -496,7 +496,11 @@ def write_report(out: Path, manifest, plan, runs, long_done: bool):
     claim_rows = claims(ob, nm, soft, sh, var)
     from . import paper_figures, paper_report
     figures = paper_figures.make_all(out, runs, ob, nm, soft, sh)
-    csvs = write_tables(out, runs, ob, nm, soft, sh, claim_rows, list(manifest["runs"]))
+    # rows in the plan's order, not in the order the runs happened to finish
+    order = [r.label for r in impact_runs()] + [f"{lab}_peak" for lab in (
+        *(f"oblique_dcdem_np{n}" for n in OBLIQUE_POINTS), "soft_dcdem")]
+    done = sorted(manifest["runs"], key=lambda lab: (order.index(lab) if lab in order else len(order), lab))
+    csvs = write_tables(out, runs, ob, nm, soft, sh, claim_rows, done)
     report = paper_report.write(out, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures, csvs, runs)
     n_yes = sum(r["agree"] == "yes" for r in claim_rows)
     print(f"paper study: {n_yes} of {len(claim_rows)} claims agree; report {report}"

@@ -300,7 +300,8 @@ def analyse_long(runs, plan, sh) -> dict:
             by[m] = min(plan.long_time, round(float(p["time"][p["complete"] == 1][-1]) / plan.window) * plan.window)
         reached = min(by.values())
         runs_s = {m: shear_series(runs[long_label(m, s)], by[m], plan.window) for m in sh["methods"]}
-        res = {"series": runs_s, "settle": {}, "late": {}, "change": {}, "reached": reached, "reached_by": by}
+        res = {"series": runs_s, "settle": {}, "late": {}, "change": {}, "reached": reached, "reached_by": by,
+               "same_bits": {m: _same_start(runs[long_label(m, s)], runs[shear_label(m, s)]) for m in sh["methods"]}}
         for m, r in runs_s.items():
             series = {q: (r["kinetic_energy"] if q == "kinetic_energy" else r["near_wall"][q]) for q in crit.STEADY_SERIES}
             grids = {q: (r["energy_time"] if q == "kinetic_energy" else r["time"]) for q in crit.STEADY_SERIES}
@@ -324,6 +325,17 @@ def analyse_long(runs, plan, sh) -> dict:
             res["last"] = {m: res["settle"][m].tests[max(res["settle"][m].tests)] for m in sh["methods"]}
         out[s] = res
     return out
+
+
+def _same_start(long_run, short_run) -> bool:
+    """Whether a long run holds the short run's profiles and snapshots bit for bit over the
+    short run's length (a continuation, or an identical run of its own)."""
+    a, b = long_run["profiles"], short_run["profiles"]
+    n = len(b["time"])
+    same = all(np.array_equal(a[k][:n], b[k], equal_nan=True) for k in ("time", *SHEAR_QUANTITIES))
+    sa, sb = long_run["snapshots"], short_run["snapshots"]
+    m = len(sb["time"])
+    return bool(same and all(np.array_equal(sa[k][:m], sb[k]) for k in ("position", "velocity", "spin")))
 
 
 def shear_label(method: str, seed: int) -> str:

@@ -225,8 +225,7 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
                          + (f"; stopped at {e['partial']:g} s" if e.get("partial") else "")
                          + ("" if e.get("from_base", True) else
                             "; it was not made from a copy of that run but by a run of its own of the same "
-                            "scene and seed, the same bits up to there (its first 400 s were checked against the "
-                            "ensemble's run); its segments, from its log: "
+                            "scene and seed; its segments, from its log: "
                             + "; then ".join(f"`{h}`" for h in e["history"]))
                          + ")" if e.get("continues") else
                          f" (stopped by a SIGTERM and continued from its checkpoint with `--restart`: {e['segments']} "
@@ -413,7 +412,12 @@ def shear_section(sh, runs, plan, manifest, figures) -> list[str]:
             rows.append((f"{m.upper()}, seed {seed}", f"{st_m.start:g} s" if st_m.start is not None else
                          f"never by {res['reached_by'][m]:g} s",
                          *(_drift_cell(last[k]) for k in crit.STEADY_SERIES)))
-        parts += [f"The long run{'s' * (len(sh['methods']) > 1)} of seed {seed} to {_reached(res, plan)}, each tested "
+        same = res["same_bits"]
+        parts += [("Over their first " f"{plan.shear_time:g} s the long runs hold the ensemble's runs of seed {seed} bit for "
+                   "bit (profiles and snapshots compared). " if all(same.values()) else
+                   f"**The long runs differ from the ensemble's runs of seed {seed} within its first "
+                   f"{plan.shear_time:g} s** ({', '.join(m.upper() for m, v in same.items() if not v)}). ")
+                  + f"The long run{'s' * (len(sh['methods']) > 1)} of seed {seed} to {_reached(res, plan)}, each tested "
                   f"on its own (errors from its block averages; windows of at least {plan.long_min_window:g} s): "
                   f"the earliest steady start, and the test over each run's last {plan.long_min_window:g} s:\n",
                   _table(("", "steady from", *(NAMES[k] for k in crit.STEADY_SERIES)), rows), ""]
