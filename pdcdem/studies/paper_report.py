@@ -68,7 +68,8 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
     m = manifest["machine"]
     n_yes = sum(r["agree"] == "yes" for r in claim_rows)
     full = plan.name == "full"
-    wall = manifest.get("wall", float("nan"))
+    # a study cut short has no totals yet: sum what its runs took
+    wall = manifest.get("wall", sum(float(e.get("wall", 0.0)) for e in manifest["runs"].values()))
     elapsed = manifest.get("elapsed")
     parts = [f"# Does pdcdem reproduce the paper?\n",
              "Cummins & Cleary, *Using distributed contacts in DEM to model shear flows*: the oblique, normal and "
@@ -78,7 +79,7 @@ def write(out: Path, manifest, plan, ob, nm, soft, sh, var, claim_rows, figures,
              "## Summary\n", *summary(claim_rows, sh, plan, manifest), "",
              _table(("", ""), [
                  ("command", f"`{manifest['command']}`"),
-                 ("runs made", f"{manifest['started']} to {manifest.get('finished', '?')} ("
+                 ("runs made", f"{manifest['started']} to {manifest.get('finished', 'a stop before its end')} ("
                                + (f"{elapsed / 60:.1f} min of wall clock, " if elapsed else "")
                                + f"{wall / 60:.1f} min summed over the runs, "
                                + " then ".join(f"{n} at a time" for n in manifest.get("parallel", [2]))
