@@ -468,11 +468,14 @@ def builtin_names() -> list[str]:
 
 # key -> (does it apply to this scene?, when it does): a key set where it does not apply is
 # ignored, and the user is told (Scene.notes)
+PACKS = ("random_pack", "compressed_pack")  # the initial states drawn from the seed
 APPLIES = {
     **{f"initial.{k}": (lambda v: v["initial.kind"] == "impact_pair", "initial.kind = 'impact_pair'")
        for k in ("radii", "impact_angle", "normal_speed", "gap")},
-    **{k: (lambda v: v["initial.kind"] == "random_pack", "initial.kind = 'random_pack'")
-       for k in ("grains.radius", "grains.count", "initial.velocity", "initial.fluctuation", "scene.seed")},
+    **{k: (lambda v: v["initial.kind"] in PACKS, "initial.kind = 'random_pack' or 'compressed_pack'")
+       for k in ("grains.count", "initial.velocity", "initial.fluctuation", "scene.seed")},
+    "grains.radius": (lambda v: v["initial.kind"] in PACKS and v["grains.distribution"] == "monodisperse",
+                      "initial.kind = 'random_pack' or 'compressed_pack' and grains.distribution = 'monodisperse'"),
     **{f"domain.{k}": (lambda v: v["domain.y_boundary"] != "none", "domain.y_boundary = 'walls' or 'lees_edwards'")
        for k in ("length_x", "length_y")},
     **{f"domain.wall_velocity_{k}": (lambda v: v["domain.y_boundary"] == "walls", "domain.y_boundary = 'walls'")
@@ -480,7 +483,7 @@ APPLIES = {
     "domain.shear_rate": (lambda v: v["domain.y_boundary"] == "lees_edwards", "domain.y_boundary = 'lees_edwards'"),
     "grains.thickness": (lambda v: v["grains.mass_model"] == "disk", "grains.mass_model = 'disk'"),
     **{f"dcdem.{k}": (lambda v: v["scene.method"] == "dcdem", "scene.method = 'dcdem'")
-       for k in ("points", "weight_exponent", "candidate_radius", "overlap_measure", "symmetrise")},
+       for k in ("points", "weight_exponent", "candidate_radius", "overlap_measure")},
     "time.steps_per_collision": (lambda v: v["time.dt"] is None, "time.dt is not given"),
     "contact.poisson": (lambda v: v["contact.k_t"] is None, "contact.k_t is not given (it sets the default k_t)"),
     **{f"output.profile_{k}": (lambda v: v["output.profiles"], "output.profiles = true")
