@@ -82,6 +82,7 @@ class ContactForces:
             g.force[:] = 0.0
             g.torque[:] = 0.0
         sim.wall_force[:] = 0.0
+        sim.wall_sum[:] = 0
         stats = np.zeros(STATS_SIZE)
         energy = accumulator()
         if sim.strips.ring:  # grains folded through the Lees-Edwards seam at this step's build
@@ -94,7 +95,7 @@ class ContactForces:
             point_force, point_alpha = self._point_buffers(sim, n_own) if self.dcdem else _NO_POINTS
             sums = tuple(Sums(force=g.force, torque=g.torque, contact_points=sim.contact_points,
                               point_force=point_force, point_alpha=point_alpha, wall_force=sim.wall_force,
-                              stats=stats, energy=energy))
+                              wall_sum=sim.wall_sum, stats=stats, energy=energy))
             old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)  # History's order
             if self.dcdem:
                 sim.point_force, sim.point_alpha = point_force, point_alpha

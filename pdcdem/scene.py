@@ -147,6 +147,23 @@ SCHEMA: tuple[Key, ...] = (
     Key("domain", "wall_velocity_bottom", FLOAT, -0.5, "m/s", "x velocity of the bottom wall."),
     Key("domain", "wall_velocity_top", FLOAT, 0.5, "m/s", "x velocity of the top wall."),
     Key("domain", "shear_rate", FLOAT, 1.0, "1/s", "lees_edwards: imposed shear rate gamma_dot."),
+    Key("domain", "top_wall", str, "fixed", "-",
+        "walls: the top wall at a fixed height (length_y) or pressure-controlled (moves in y under the grains' "
+        "force and the load wall_pressure; operations/walls.py).", choices=("fixed", "pressure")),
+    Key("domain", "wall_pressure", OPT_FLOAT, None, "N/m",
+        "top_wall = pressure: normal stress on the top wall (force per unit length of wall).", _positive),
+    Key("domain", "wall_mass", OPT_FLOAT, None, "kg/m",
+        "top_wall = pressure: mass of the top wall per unit length (default: one layer of grains, "
+        "mean grain mass / mean diameter).", _positive),
+    Key("domain", "wall_damping", FLOAT, 1.0, "-",
+        "top_wall = pressure: damping of the wall's y motion as a fraction of critical for the wall on the bed "
+        "(stiffness k_n length_x / length_y); 1 neither rings nor lags.", _non_negative),
+    Key("domain", "wall_roughness_radius", OPT_FLOAT, None, "m",
+        "walls: radius of the grains glued to each wall (rough walls, centred on the wall line); none: flat walls.",
+        _positive),
+    Key("domain", "wall_roughness_spacing", OPT_FLOAT, None, "m",
+        "walls: centre spacing of the wall grains (rounded to fit length_x; default 2.2 x their radius); must lie "
+        "in (2 r_w, 2 sqrt(r_w (r_w + 2 R_min))].", _positive),
     # --- outputs (SPEC section 7)
     Key("output", "snapshot_every", OPT_FLOAT, None, "s", "Simulated time between snapshots (none: first and last only).",
         _positive),

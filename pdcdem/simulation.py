@@ -27,6 +27,7 @@ from .initial import InitialState, from_scene, grain_mass
 from .operations.guard import Guard, SimulationError
 from .operations.integrator import Integrator
 from .operations.neighbours import NeighbourSchedule
+from .operations.walls import Boundary, wall_sum_buffer
 from .forces import ContactForces
 from .parallel.strips import Box, Strips
 from .physics.bundles import ST_CONTACTS, STATS_SIZE
@@ -125,11 +126,18 @@ class Simulation:
         self.forces = ContactForces(scene, self.n_points, self.slots)
         self.law = self.forces.law
 
-        start = initial if initial is not None else from_scene(scene)
+        # the walls' operation (pressure-controlled top wall, rough walls), or None
+        self.boundary = Boundary.of(scene)
+        start = initial if initial is not None else (self.boundary.initial(scene, from_scene) if self.boundary
+                                                     else from_scene(scene))
         pos, vel, radius = start.pos, start.vel, start.radius
+        angle, spin = start.angle, start.spin
         mass, inertia = grain_mass(scene, radius)
         self.dt, self.t_contact, self.dt_warning = timestep.choose(scene, self.law.k_t, self.law.ct_ratio, mass,
                                                                    inertia, radius, dt_safety)
+        if self.boundary is not None:  # wall grains (rough walls) after the free grains
+            pos, vel, radius, mass, inertia, angle, spin = self.boundary.wall_grains(pos, vel, radius, mass, inertia,
+                                                                                     angle, spin)
         self.step_count = 0
         self.t = 0.0
         self.n_steps = int(math.ceil(scene["time.t_end"] / self.dt - 1e-9))
@@ -147,10 +155,11 @@ class Simulation:
         self.walls = self._walls()
         mine = np.flatnonzero(self.strips.owner(pos[:, 1]) == self.strips.rank)
         self.grains = Grains.create(pos[mine], vel[mine], radius[mine], mass[mine], inertia[mine], gid=mine,
-                                    angle=None if start.angle is None else start.angle[mine],
-                                    spin=None if start.spin is None else start.spin[mine],
+                                    angle=None if angle is None else angle[mine],
+                                    spin=None if spin is None else spin[mine],
                                     n_points=self.n_points, slots=self.slots)
         self.wall_force = np.zeros((len(self.walls), 2))
+        self.wall_sum = wall_sum_buffer(len(self.walls))  # the same, exactly (physics/walls.py)
         self.stats = np.zeros(STATS_SIZE)
         self.timers = dict.fromkeys(("neighbours", "contacts", "integrate", "halo", "guard"), 0.0)
         self.recorders = []
@@ -163,6 +172,8 @@ class Simulation:
         self.contact_points = np.zeros(len(self.grains), np.int64)
         self.neighbours.start(0)
         self.compute_forces(dt_hist=0.0)
+        if self.boundary is not None:
+            self.boundary.attach(self)
         self.guard.check()
         # every run keeps the energy ledger (its sums ride on the guard's reduction)
         self.ledger = EnergyLedger()
@@ -179,9 +190,11 @@ class Simulation:
     def _walls(self) -> np.ndarray:
         s = self.scene
         if s["domain.y_boundary"] != "walls":
-            return np.zeros((0, 3))
-        return np.array([[0.0, 1.0, s["domain.wall_velocity_bottom"]],
-                         [s["domain.length_y"], -1.0, s["domain.wall_velocity_top"]]])
+            return np.zeros((0, 4))
+        # (y_w, inward normal, x velocity, y velocity): the top wall's y and y velocity change
+        # when it is pressure-controlled (operations/walls.py)
+        return np.array([[0.0, 1.0, s["domain.wall_velocity_bottom"], 0.0],
+                         [s["domain.length_y"], -1.0, s["domain.wall_velocity_top"], 0.0]])
 
     # ---- the schedule's state, for the writers and the tests
     @property
@@ -278,6 +291,8 @@ class Simulation:
         self.t = self.step_count * self.dt
         self.wall_force[:] = 0.0
         self.contact_points = np.zeros(len(self.grains), np.int64)
+        if self.boundary is not None:  # the wall's height and velocity before the lists of its build
+            self.boundary.restore(checkpoint.boundary)
         self.neighbours.start(checkpoint.build_step)
         for r in self.recorders:  # attached before (the ledger): due from the restored step on
             r.next_step = r.trigger.next_due(self.step_count)
@@ -334,8 +349,9 @@ class Simulation:
     def momentum(self) -> np.ndarray:
         """Total (p_x, p_y, L_z about the origin) of all grains, reduced over ranks."""
         g = self.grains
-        p = g.mass[:, None] * g.vel
-        lz = np.sum(g.pos[:, 0] * p[:, 1] - g.pos[:, 1] * p[:, 0] + g.inertia * g.spin)
+        free = np.isfinite(g.mass)  # wall grains (infinite mass) belong to the walls
+        p = g.mass[free][:, None] * g.vel[free]
+        lz = np.sum(g.pos[free, 0] * p[:, 1] - g.pos[free, 1] * p[:, 0] + g.inertia[free] * g.spin[free])
         return self.strips.sum([p[:, 0].sum(), p[:, 1].sum(), lz])
 
 

@@ -9,7 +9,9 @@ NAME.checkpoint.h5 (one file, replaced at every snapshot):
                            not recompute them, so velocity Verlet continues bit for bit),
                            pos_ref (position at the last list build: a restart rebuilds that
                            build's halo and lists and keeps its rebuild schedule),
-                           h_n (tangential springs per grain)
+                           h_n (tangential springs per grain); wall grains (rough walls)
+                           have infinite mass and inertia
+  attrs boundary_*         a pressure-controlled wall's y, v and y at the last build
   /grains/history/<field>  partner, point, xi, weight: the springs of all grains, h_n[i] of them for
                            grain i, in id order (compressed-row layout, no empty slots)
   /recorders/<name>/...    recorder state (profile window sums, ...)
@@ -84,6 +86,8 @@ def write_checkpoint(path: Path, sim, kind: str, recorders: dict, snapshot_file:
                       "time": sim.t, "dt": sim.dt, "build_step": sim.build_step, "n_grains": n_total, "scene_toml": sim.scene.to_toml(),
                       "code_version": __version__, "writer": kind, "ranks": strips.size,
                       "snapshot_file": snapshot_file, "complete": 0})
+        if getattr(sim, "boundary", None) is not None:  # a moving wall's state (the same on every rank)
+            h.attrs("/", {f"boundary_{k}": v for k, v in sim.boundary.state().items()})
         h.set_block(offset, len(rows), n_total)
         col = 0
         for name, (_, shape, dtype) in FIELDS.items():
@@ -125,6 +129,7 @@ class Checkpoint:
     grains: dict       # field -> array, all grains in id order
     history: dict      # partner/point/xi, compressed rows
     recorders: dict    # name -> {key: value}
+    boundary: dict = None  # a pressure wall's state: y, v, y_build (attributes boundary_*)
 
     def rows_for(self, mine: np.ndarray, n_points: int, slots: int):
         """Grains of the rows `mine` (indices into the id-ordered table), histories included."""
@@ -179,7 +184,9 @@ def read_checkpoint(path: Path, scene=None, dt: float | None = None) -> Checkpoi
                 history[name] = _read(f, f"grains/history/{name}", (n_slots,), path).astype(dtype)
             # a missing part file reads as fill values (-1, NaN): catch it here
             gid = grains["gid"]
-            finite = all(np.isfinite(v).all() for v in grains.values()) and np.isfinite(history["xi"]).all()
+            # wall grains have infinite mass and inertia (operations/walls.py)
+            finite = all(np.isfinite(v).all() if k not in ("mass", "inertia") else not np.isnan(v).any()
+                         for k, v in grains.items()) and np.isfinite(history["xi"]).all()
             if len(gid) and (gid[0] < 0 or np.any(np.diff(gid) <= 0) or not finite):
                 raise CheckpointError(f"{path}: grain rows are missing or not finite (a part file of the "
                                       "virtual writer may be missing); the checkpoint is corrupt")
@@ -189,8 +196,10 @@ def read_checkpoint(path: Path, scene=None, dt: float | None = None) -> Checkpoi
                 for key, d in group.items():
                     state[key] = d[()]
                 recorders[rec] = state
+            boundary = {k[len("boundary_"):]: float(v) for k, v in f.attrs.items() if k.startswith("boundary_")}
             ck = Checkpoint(path, int(f.attrs["step"]), float(f.attrs["time"]), float(f.attrs["dt"]),
-                            int(f.attrs["build_step"]), str(f.attrs["scene_toml"]), str(f.attrs["snapshot_file"]), grains, history, recorders)
+                            int(f.attrs["build_step"]), str(f.attrs["scene_toml"]), str(f.attrs["snapshot_file"]), grains, history, recorders,
+                            boundary)
     except CheckpointError:
         raise
     except (OSError, KeyError, ValueError, RuntimeError) as e:

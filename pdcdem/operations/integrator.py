@@ -32,6 +32,8 @@ class Integrator:
         dt = sim.dt
         g = sim.grains
         predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
+        if sim.boundary is not None:  # a moving wall drifts with the grains
+            sim.boundary.drift()
         sim.step_count += 1
         sim.t = sim.step_count * dt
         if sim.fault is not None:
@@ -44,6 +46,8 @@ class Integrator:
         f_old, t_old = g.force, g.torque
         g.force, g.torque = sim._spare_forces(len(g))
         sim.compute_forces(dt)
+        if sim.boundary is not None:  # the wall's force, then its velocity (before the guard's prediction)
+            sim.boundary.after_forces()
         sim._forces_spare = (f_old, t_old)
         t1 = time.perf_counter()
         guard = sim.guard
@@ -60,6 +64,8 @@ class Integrator:
         g = sim.grains
         dt = sim.dt
         kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
+        if sim.boundary is not None:
+            sim.boundary.drift()
         sim.step_count += 1
         sim.t = sim.step_count * dt
         if sim.fault is not None:
@@ -67,4 +73,6 @@ class Integrator:
         sim.timers["integrate"] += time.perf_counter() - t0
         sim.neighbours.after_move()
         sim.compute_forces(dt)
+        if sim.boundary is not None:
+            sim.boundary.after_forces()
         return time.perf_counter()

@@ -85,6 +85,8 @@ class NeighbourSchedule:
         if moved is None:
             g = sim.grains
             moved = sim.strips.max([max_displacement(g.pos, g.pos_ref, len(g))])[0]
+        if sim.boundary is not None:  # a wall-grain distance changes by both displacements too
+            moved = max(moved, sim.boundary.moved)
         seam = abs(sim.box.le_velocity) * (sim.t - self.t_build) if sim.strips.ring else 0.0
         return 2.0 * moved + seam > self.skin
 
@@ -127,6 +129,8 @@ class NeighbourSchedule:
         if len(sim.walls):  # the owned grains the wall kernels loop over
             from ..physics.walls import wall_candidates
             sim.wall_near = wall_candidates(g.pos_ref, g.radius, sim.walls, self.skin)
+            if sim.boundary is not None:  # not the wall grains on the wall lines
+                sim.wall_near = sim.boundary.is_free(sim.wall_near, g.mass)
         sim.lists = None
         if len(g):
             ref = np.concatenate([g.pos_ref, halo_ref])

@@ -89,6 +89,8 @@ class Strips:
         else:
             lo, hi = 0.0, box.length_y
         self.ring = box.y_boundary == "lees_edwards"
+        # the height of a moving top wall (operations/walls.py), or None: balance splits [0, y_top]
+        self.y_top = None
         self.set_edges(np.linspace(lo, hi, self.size + 1))
         self._edges_moved = False
         self.counters = dict.fromkeys(("migrated", "x_folds", "le_folds", "balances"), 0)
@@ -174,14 +176,14 @@ class Strips:
     def balance(self, y: np.ndarray, work: np.ndarray) -> bool:
         """Move the strip edges (collectively) so that each strip holds about the same estimated
         work; y and work are this rank's grains' heights and work estimates (e.g. 1 + contact
-        points). The walls / the Lees-Edwards seam stay at y = 0 and L_y; strips keep at
-        least the interaction range. Rank 0 computes the edges from the summed work histogram
+        points). The walls / the Lees-Edwards seam stay at y = 0 and L_y (a moving top wall
+        at y_top: the top edge follows it); strips keep at least the interaction range. Rank 0 computes the edges from the summed work histogram
         and broadcasts them, so every rank has the same bits. Returns True if they moved;
         grains then migrate to their new owners at the next `migrate`."""
         if self.size == 1 or self.box.y_boundary == "none":
             return False  # open y (impact scenes) keeps its edges
         t0 = MPI.Wtime()
-        lo, hi = self.edges[0], self.edges[-1]
+        lo, hi = self.edges[0], self.edges[-1] if self.y_top is None else self.y_top
         n_bins = max(64 * self.size, int(math.ceil(8.0 * (hi - lo) / self.reach)))
         hist = np.histogram(np.clip(y, lo, hi), bins=n_bins, range=(lo, hi), weights=work)[0]
         total = np.empty_like(hist) if self.rank == 0 else None

@@ -22,16 +22,17 @@ Surface = namedtuple("Surface", "points table_c table_s placed weight_exponent m
 # Neighbour lists read flat: the owned grain and the listed row of each entry, and a buffer
 # for the entries that may touch (as long as the lists)
 Lists = namedtuple("Lists", "owner index touching")
-# Flat walls (n_walls, 3): (y_w, inward normal +1/-1, x velocity); `near` the owned grains
-# that can reach a wall before the next list build
+# Flat walls (n_walls, 4): (y_w, inward normal +1/-1, x velocity, y velocity); `near` the
+# owned grains that can reach a wall before the next list build
 Walls = namedtuple("Walls", "lines near")
 # Tangential-spring lists (history.py): per grain a count and slots of (partner, point, xi,
 # weight: the spring's share of its contact's energy in the ledger)
 History = namedtuple("History", "count partner point xi weight")
 # What the kernels write: force and torque per owned grain, surface points in contact per
 # grain, per-point forces and weights (impact diagnostics; empty when not recorded), the
-# reaction on each wall, the step's statistics (ST_*) and its energy-ledger accumulator
-Sums = namedtuple("Sums", "force torque contact_points point_force point_alpha wall_force stats energy")
+# reaction on each wall (and the same exactly, rows 2k and 2k+1 of the exact accumulator
+# wall_sum: x and y of wall k), the step's statistics (ST_*) and its energy-ledger accumulator
+Sums = namedtuple("Sums", "force torque contact_points point_force point_alpha wall_force wall_sum stats energy")
 
 STATS_SIZE = 7
 # stats slots shared by all contact kernels (the driver reduces them over ranks); the energy

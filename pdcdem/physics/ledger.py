@@ -148,8 +148,11 @@ def _value(acc, row):
 
 @njit(cache=True)
 def kinetic_energy(n, vel, spin, mass, inertia, acc):
-    """The grains' kinetic energy (translation and spin) into acc[EN_KINETIC], exactly."""
+    """The grains' kinetic energy (translation and spin) into acc[EN_KINETIC], exactly. Grains
+    of infinite mass are wall grains (operations/walls.py): part of a wall, not counted."""
     for a in range(n):
+        if mass[a] == math.inf:
+            continue
         exact_add(acc, EN_KINETIC, 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1])
                                           + inertia[a] * spin[a] * spin[a]))
 

@@ -1,9 +1,12 @@
 """Flat rigid walls y = y_w moving along x, for DEM and DCDEM (docs/model.md, "Walls").
 
-Wall k is a line (y_w, inward normal +1/-1, x velocity) of the Walls bundle and the history
-partner -1-k (history.WALL_BOTTOM, WALL_TOP). A wall counts as infinite mass. The wall
-computes nothing: a contact's whole energy terms go to its grain, and the reaction to
-sums.wall_force[k].
+Wall k is a line (y_w, inward normal +1/-1, x velocity, y velocity) of the Walls bundle and
+the history partner -1-k (history.WALL_BOTTOM, WALL_TOP). A wall counts as infinite mass; a
+pressure-controlled wall (operations/walls.py) moves in y, so its y velocity enters the
+contact's relative normal velocity and its power. The wall computes nothing: a contact's
+whole energy terms go to its grain, and the reaction to sums.wall_force[k], and exactly (the
+same bits on any number of ranks, for the wall's equation of motion) to rows 2k, 2k+1 of
+sums.wall_sum.
 """
 import math
 
@@ -16,6 +19,17 @@ from .dem import dem_pair_forces
 from .history import note_dropped, recall, share_out, store
 from .ledger import EN_WALL_POWER, exact_add, note_energy
 from .surface import arc_range, place_grain
+
+
+@njit(inline="always")
+def note_wall(wall_sum, energy, w, fx, fy, u_w, v_w):
+    """The reaction (-fx, -fy) of a grain's contact with wall w into the wall's exact sums, and
+    the wall's power on the grain, F . (u_w, v_w), into its own ledger row (a fixed wall's
+    v_w = 0 adds nothing: exact_add leaves zeros out)."""
+    exact_add(wall_sum, 2 * w, -fx)
+    exact_add(wall_sum, 2 * w + 1, -fy)
+    exact_add(energy, EN_WALL_POWER + w, fx * u_w)
+    exact_add(energy, EN_WALL_POWER + w, fy * v_w)
 
 
 @njit(cache=True)
@@ -53,7 +67,7 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
     force, torque, wall_force, stats, energy = sums.force, sums.torque, sums.wall_force, sums.stats, sums.energy
     for a in walls.near:
         for w in range(lines.shape[0]):
-            y_w, side, u_w = lines[w, 0], lines[w, 1], lines[w, 2]
+            y_w, side, u_w, v_w = lines[w, 0], lines[w, 1], lines[w, 2], lines[w, 3]
             lever = (pos[a, 1] - y_w) * side  # centre-to-wall distance
             overlap = radius[a] - lever
             if overlap <= 0.0:
@@ -63,7 +77,7 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
             # velocity of the grain's material at the contact point, relative to the wall
             # (the lever-arm form, as for DEM pairs)
             rvx = vel[a, 0] - spin[a] * lever * ny - u_w
-            rvy = vel[a, 1]
+            rvy = vel[a, 1] - v_w
             vn = rvy * ny
             vt = rvx * tx
             c_n = damping_n(law, mass[a])
@@ -79,7 +93,7 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
             torque[a] += lever * ft
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
-            exact_add(energy, EN_WALL_POWER + w, fx * u_w)  # wall w's power on the grain (its own row)
+            note_wall(sums.wall_sum, energy, w, fx, fy, u_w, v_w)
             stats[ST_CONTACTS] += 1
             note_overlap(stats, overlap, radius[a], gid[a])
         note_dropped(a, old, new, True, law, energy)
@@ -100,7 +114,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
         xa, ya = pos[a, 0], pos[a, 1]
         ds_a = 2.0 * math.pi * radius[a] / n_p
         for w in range(lines.shape[0]):
-            y_w, side, u_w = lines[w, 0], lines[w, 1], lines[w, 2]
+            y_w, side, u_w, v_w = lines[w, 0], lines[w, 1], lines[w, 2], lines[w, 3]
             lever = (ya - y_w) * side
             if lever >= radius[a]:
                 continue
@@ -133,7 +147,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
                 if al <= 0.0:
                     continue
                 vx, vy = point_velocity(vel, spin, a, rix - xa, riy - ya)
-                vn = vy * ny
+                vn = (vy - v_w) * ny
                 vt = (vx - u_w) * tx
                 xi_old = recall(old, a, partner, i)
                 fn, ft, xi, u, p, stick, slip = contact(law, c_n, dx, vn, xi_old, vt, dt)
@@ -158,7 +172,7 @@ def dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums):
             note_energy(energy, 1.0, sum_u / sum_al, sum_p / sum_al, sum_r / sum_al, sum_s / sum_al)
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
-            exact_add(energy, EN_WALL_POWER + w, fx * u_w)  # wall w's power on the grain (its own row)
+            note_wall(sums.wall_sum, energy, w, fx, fy, u_w, v_w)
             sums.contact_points[a] += n_contact
             stats[ST_CONTACTS] += 1
             stats[ST_POINTS] += n_contact

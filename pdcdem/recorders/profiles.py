@@ -60,8 +60,9 @@ class Profiles(Recorder):
         rows = sim.global_rows(("gid", "pos", "vel", "spin", "mass", "radius"))  # collective
         self.samples += 1
         if rows is not None:
-            self.acc.add(rows["pos"][:, 1], rows["vel"][:, 0], rows["vel"][:, 1], rows["spin"],
-                         rows["mass"], rows["radius"])
+            free = np.isfinite(rows["mass"])  # not the wall grains (infinite mass, part of the walls)
+            self.acc.add(rows["pos"][free, 1], rows["vel"][free, 0], rows["vel"][free, 1], rows["spin"][free],
+                         rows["mass"][free], rows["radius"][free])
 
     def _write(self, sim, complete: bool):
         self.last_written = sim.step_count
