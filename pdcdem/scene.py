@@ -162,8 +162,8 @@ SCHEMA: tuple[Key, ...] = (
         "walls: radius of the grains glued to each wall (rough walls, centred on the wall line); none: flat walls.",
         _positive),
     Key("domain", "wall_roughness_spacing", OPT_FLOAT, None, "m",
-        "walls: centre spacing of the wall grains (rounded to fit length_x; default 2.2 x their radius); must lie "
-        "in (2 r_w, 2 sqrt(r_w (r_w + 2 R_min))].", _positive),
+        "walls: centre spacing of the wall grains (rounded to fit length_x); must lie in (2 r_w, "
+        "2 sqrt(r_w (r_w + 2 R_min))]; default 0.9 of the upper bound (deep pockets: no slip).", _positive),
     # --- outputs (SPEC section 7)
     Key("output", "snapshot_every", OPT_FLOAT, None, "s", "Simulated time between snapshots (none: first and last only).",
         _positive),

@@ -36,9 +36,11 @@ def law_from_scene(contact) -> Law:
 
 @njit(inline="always")
 def reduced_mass(ma, mb):
-    """m* of a pair; a partner of infinite mass (a wall) leaves ma."""
+    """m* of a pair; a partner of infinite mass (a wall, a wall grain) leaves the other's."""
     if not math.isfinite(mb):
         return ma
+    if not math.isfinite(ma):
+        return mb
     return ma * mb / (ma + mb)
 
 

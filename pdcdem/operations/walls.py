@@ -6,9 +6,13 @@ Pressure-controlled top wall (domain.top_wall = "pressure"). The wall slides in 
 domain.wall_velocity_top and moves in y under the grains' force F_y and the load P L_x
 (P = domain.wall_pressure, a normal stress in 2D: force per unit length of wall):
 
-    M dv/dt = F_y - P L_x - c v,    M = m_w L_x,    c = 2 zeta M omega_w
+    M dv/dt = F_y - P L_x - c (v - v_slow),    M = m_w L_x,    c = 2 zeta M omega_w,
+    dv_slow/dt = (v - v_slow) / tau,           tau = SLOW_PERIODS T_w
 
-with m_w = domain.wall_mass per unit length and zeta = domain.wall_damping. F_y is summed
+with m_w = domain.wall_mass per unit length and zeta = domain.wall_damping. In 2D the
+stiffness number is kappa = k_n / P (k_n per unit thickness, P per unit length): the rigid
+limit of dense-flow rheology needs kappa of 1e3 or more (da Cruz et al. 2005), a mean
+overlap P d / k_n = d / kappa. F_y is summed
 exactly (the wall kernels' and the wall grains' exact sums, reduced over the ranks as
 integers), so every rank applies the same update to the same bits and 1 and N ranks give the
 same trajectory. The wall is advanced by symplectic Euler, in step with the grains: its y
@@ -27,12 +31,22 @@ period) and far below the shear time 1 / gamma_dot (~1 s at I = 0.01: the wall f
 bed's dilation within a few per cent of a strain unit, no lag). The default zeta = 1
 damps the wall-on-bed mode critically, so after a change of load it settles in about one
 T_w without ringing (the contacts' own damping, e_n = 0.8, gives the mode only zeta ~ 0.07).
-The dashpot acts on the wall's absolute y velocity, whose time average vanishes in a steady
-state, so the time-averaged F_y balances the load P L_x exactly.
+The dashpot acts on the wall's velocity relative to its slow mean v_slow (an exponential
+mean over tau = T_w; at omega_w the difference keeps 0.99 of the motion): it damps the
+wall's oscillation at T_w but not its slow motions, so
+the wall follows the bed's dilation and compaction (time scales of 1 / gamma_dot and
+longer) without resistance, and the time-averaged F_y balances the load P L_x even while
+the bed creeps (a dashpot on v itself biased the mean force by c dy / T: 2.4% for a bed
+compacting by 2 cm over 2.5 s in the tests' cell; what remains is c tau dv_slow / T). For the same reason it does not slow
+the wall's fall onto a loose pack; its speed is capped at v_cap = (guards.max_overlap_fraction
+/ 4) R_min sqrt(k_n / m_min), the speed at which a grain meeting a rigid wall overlaps it by
+a quarter of the guard's limit (0.63 m/s for the default contact law), which a steady
+flow's wall never reaches.
 
 Rough walls (domain.wall_roughness_radius r_w, domain.wall_roughness_spacing s): a row of
 grains glued to each wall, centred on its line at x = (i + 1/2) s (s rounded so that a whole
-number fits L_x). They are grains of infinite mass and moment of inertia: the contact law
+number fits L_x; by default 0.9 of the widest allowed spacing, deep pockets the grains next
+to the wall sink into). They are grains of infinite mass and moment of inertia: the contact law
 takes an infinite partner's reduced mass as the other grain's (contact/law.py), and the
 integrator's kicks (h/m = 0) leave their velocity, set to the wall's, unchanged, so they
 move with the wall and are migrated, haloed and listed like any grain (they stay in the
@@ -54,10 +68,18 @@ from numba import njit
 from ..physics.ledger import BINS, EN_WALL_POWER, exact_add, read_back
 from ..scene import SceneError
 
-# default wall-grain spacing, in wall-grain radii: gaps of 0.2 r_w, so the flowing grains
-# nest in the corrugation
-ROUGH_SPACING = 2.2
+# default wall-grain spacing, as a fraction of the widest allowed, 2 sqrt(r_w (r_w + 2 R_min)):
+# deep pockets the grains next to the wall sink into (3.1 R for wall grains of the grains'
+# size). Narrow spacings (2.2 r_w) make a nearly flat corrugation the first layer slides
+# over: in the tests' cell its grains lagged the wall by 40-50%, against 10-20% at 0.9.
+ROUGH_SPACING = 0.9
 BOTTOM, TOP = 0, 1
+# the largest contact force of a sheared dense pack in units of the mean (the tail of the
+# force distribution, a few times the mean in 2D), for the refusal of a load the contact
+# stiffness cannot carry
+CHAIN_FORCE = 5.0
+# the span of the wall's slow mean velocity, which its dashpot leaves alone, in natural periods
+SLOW_PERIODS = 1.0
 
 
 def check_keys(s):
@@ -112,11 +134,9 @@ class Boundary:
         self.spacing = None
         if self.rough:
             lx = s["domain.length_x"]
-            spacing = s["domain.wall_roughness_spacing"] or ROUGH_SPACING * self.r_w
-            self.n_row = max(1, int(round(lx / spacing)))
-            self.spacing = lx / self.n_row
+            self.spacing_key = s["domain.wall_roughness_spacing"]
         self.y = s["domain.length_y"]
-        self.v = 0.0
+        self.v = self.v_slow = 0.0
         self.y_build = self.y
         self.moved = 0.0
         self.force = np.zeros((2, 2))
@@ -145,6 +165,10 @@ class Boundary:
         r_min = float(radius.min())
         if self.rough:
             lo, hi = 2.0 * self.r_w, 2.0 * math.sqrt(self.r_w * (self.r_w + 2.0 * r_min))
+            lx = s["domain.length_x"]
+            spacing = self.spacing_key or ROUGH_SPACING * hi
+            self.n_row = max(1, int(round(lx / spacing)))
+            self.spacing = lx / self.n_row
             if not lo < self.spacing <= hi:
                 raise SceneError(
                     f"{s.source}: domain.wall_roughness_spacing = {self.spacing:.4g} m (rounded to fit "
@@ -201,6 +225,12 @@ class Boundary:
             self.mass = m_w * lx
             self.omega = math.sqrt(k_n / (m_w * ly))
             self.damping = 2.0 * s["domain.wall_damping"] * self.mass * self.omega
+            self.slow_rate = sim.dt / (SLOW_PERIODS * 2.0 * math.pi / self.omega)  # dt / tau
+            # the speed at which a grain meeting a rigid wall overlaps it by a quarter of the
+            # overlap guard's limit: the wall's speed is capped there, which only acts while
+            # it falls onto a loose pack (its terminal speed P / (2 zeta m_w omega_w) is ~1 m/s)
+            m_min = -sim.strips.max([-g_mass[free].min(initial=math.inf)])[0]
+            self.v_cap = 0.25 * s["guards.max_overlap_fraction"] * r_min * math.sqrt(k_n / m_min)
             # the wall's fastest mode: on its own contacts, one per grain of the layer under it
             # (a flat wall) or two per wall grain (rough)
             per_length = 2.0 / self.spacing if self.rough else 1.0 / (2.0 * r_min)
@@ -214,14 +244,18 @@ class Boundary:
                                  f"contacts with period {2 * math.pi / omega_c:.3g} s, which needs dt <= "
                                  f"{timestep_safety() * limit:.3g} s, below the grains' dt = {sim.dt:.3g} s; raise "
                                  f"domain.wall_mass (to about {need:.3g} kg/m or more) or lower dt")
-            limit_p = s["guards.max_overlap_fraction"] * r_min * k_n / (2.0 * r_max)
-            if s["domain.wall_pressure"] > 0.5 * limit_p:
-                raise SceneError(f"{s.source}: domain.wall_pressure = {s['domain.wall_pressure']:.4g} N/m presses a "
-                                 f"grain of diameter {2 * r_max:.3g} m on a contact of k_n = {k_n:.3g} N/m by "
-                                 f"{s['domain.wall_pressure'] * 2 * r_max / k_n / r_min:.3g} of its radius, beyond half "
-                                 f"of guards.max_overlap_fraction = {s['guards.max_overlap_fraction']}: the contacts "
-                                 f"would need a stiffer k_n (and a smaller dt); lower domain.wall_pressure below "
-                                 f"{0.5 * limit_p:.4g} N/m or raise contact.k_n")
+            # a contact under the load carries about P d; the strong force chains of a sheared
+            # pack carry up to CHAIN_FORCE times the mean: their overlap must stay within the guard
+            p = s["domain.wall_pressure"]
+            limit_p = s["guards.max_overlap_fraction"] * r_min * k_n / (CHAIN_FORCE * 2.0 * r_max)
+            if p > limit_p:
+                raise SceneError(f"{s.source}: domain.wall_pressure = {p:.4g} N/m (stiffness number k_n / P = "
+                                 f"{k_n / p:.3g}) presses a contact of k_n = {k_n:.3g} N/m by P d / k_n = "
+                                 f"{p * 2 * r_max / k_n / r_min:.3g} of the smallest radius, and the strong force chains by "
+                                 f"{CHAIN_FORCE}x that, beyond guards.max_overlap_fraction = "
+                                 f"{s['guards.max_overlap_fraction']}: the load needs a stiffer contact (and so a smaller "
+                                 f"dt than the grains' stability limit gives now); lower domain.wall_pressure to at most "
+                                 f"{limit_p:.4g} N/m or raise contact.k_n")
         self.y_build = self.y
         self._book_rough()
         self._reduce()
@@ -252,7 +286,9 @@ class Boundary:
         self._reduce()
         if not self.pressure:
             return
-        self.v = self.v + sim.dt * (self.force[TOP, 1] - self.load - self.damping * self.v) / self.mass
+        v = self.v + sim.dt * (self.force[TOP, 1] - self.load - self.damping * (self.v - self.v_slow)) / self.mass
+        self.v = min(max(v, -self.v_cap), self.v_cap)
+        self.v_slow = self.v_slow + self.slow_rate * (self.v - self.v_slow)
         sim.walls[TOP, 3] = self.v
         if self.rough:
             g = sim.grains
@@ -280,7 +316,7 @@ class Boundary:
 
     # ---- checkpoints
     def state(self) -> dict:
-        return {"y": self.y, "v": self.v, "y_build": self.y_build}
+        return {"y": self.y, "v": self.v, "v_slow": self.v_slow, "y_build": self.y_build}
 
     def restore(self, state: dict):
         if self.pressure:
@@ -288,6 +324,7 @@ class Boundary:
                 raise SceneError(f"{self.scene.source}: the checkpoint has no pressure-wall state (written by a "
                                  "scene with a fixed top wall?)")
             self.y, self.v, self.y_build = float(state["y"]), float(state["v"]), float(state["y_build"])
+            self.v_slow = float(state["v_slow"])
             self.moved = abs(self.y - self.y_build)
             self.sim.walls[TOP, 0], self.sim.walls[TOP, 3] = self.y, self.v
             self.sim.strips.y_top = self.y
