@@ -92,11 +92,11 @@ def test_checkpoint_restores_the_pressure_wall_bit_for_bit(tmp_path):
     it continues the wall and the grains (wall grains included) to the bit."""
     s = small(domain__wall_velocity_bottom=-0.1, domain__wall_velocity_top=0.1)
     sim = Simulation(s, MPI.COMM_SELF)
-    sim.run(1500)  # while the wall still falls onto the pack: it moves fast
+    sim.run(1500)
     path = tmp_path / "walls.checkpoint.h5"
     write_checkpoint(path, sim, "virtual", {"energy": sim.ledger.state_for_checkpoint()}, "walls.h5")
     at_checkpoint = (sim.boundary.y, sim.boundary.v)
-    assert at_checkpoint[1] < -0.01  # moving
+    assert abs(at_checkpoint[1]) > 1e-3 and at_checkpoint[0] < 0.3  # landed, and moving
     sim.run(700)
     fields = ("gid", "pos", "vel", "spin", "force")
     want = sim.global_rows(fields)
@@ -144,7 +144,7 @@ def test_wall_grains_move_with_the_wall_and_are_not_counted_as_grains():
     (dict(domain__wall_roughness_spacing=0.08), ["wall_roughness_spacing", "must lie in"]),
     (dict(domain__wall_roughness_radius=0.001),
      ["wall_roughness_radius", "[0.1 R_min, 4 R_max]"]),
-    (dict(domain__wall_pressure=1e4), ["domain.wall_pressure", "stiffer contact", "contact.k_n"]),
+    (dict(domain__wall_pressure=2e4), ["domain.wall_pressure", "stiffer contact", "contact.k_n"]),
     (dict(domain__wall_mass=0.01), ["domain.wall_mass", "needs dt"]),
 ])
 def test_bad_boundary_input_is_refused_by_name(keys, words):

@@ -163,6 +163,9 @@ class Boundary:
         s = self.scene
         self.n_free = len(pos)
         r_min = float(radius.min())
+        # of all free grains (every rank holds them all here): the same bits on any rank count
+        self.free_stats = dict(m_mean=float(np.mean(mass)), r_mean=float(np.mean(radius)), r_min=r_min,
+                               r_max=float(radius.max()), m_min=float(mass.min()))
         if self.rough:
             lo, hi = 2.0 * self.r_w, 2.0 * math.sqrt(self.r_w * (self.r_w + 2.0 * r_min))
             lx = s["domain.length_x"]
@@ -212,13 +215,8 @@ class Boundary:
         wall's own motion is stable at dt and its load within the small-deformation limit."""
         self.sim = sim
         s = self.scene
-        g_mass = sim.grains.mass
-        free = np.isfinite(g_mass)
-        # the free grains' mean mass and radius over all ranks
-        tot = sim.strips.sum([g_mass[free].sum(), sim.grains.radius[free].sum(), free.sum()])
-        m_mean, r_mean = tot[0] / tot[2], tot[1] / tot[2]
-        r_min = -sim.strips.max([-sim.grains.radius[free].min(initial=math.inf)])[0]
-        r_max = sim.strips.max([sim.grains.radius[free].max(initial=0.0)])[0]
+        st = self.free_stats
+        m_mean, r_mean, r_min, r_max, m_min = st["m_mean"], st["r_mean"], st["r_min"], st["r_max"], st["m_min"]
         if self.pressure:
             lx, ly, k_n = s["domain.length_x"], s["domain.length_y"], sim.law.k_n
             m_w = s["domain.wall_mass"] if s["domain.wall_mass"] is not None else m_mean / (2.0 * r_mean)
@@ -229,7 +227,6 @@ class Boundary:
             # the speed at which a grain meeting a rigid wall overlaps it by a quarter of the
             # overlap guard's limit: the wall's speed is capped there, which only acts while
             # it falls onto a loose pack (its terminal speed P / (2 zeta m_w omega_w) is ~1 m/s)
-            m_min = -sim.strips.max([-g_mass[free].min(initial=math.inf)])[0]
             self.v_cap = 0.25 * s["guards.max_overlap_fraction"] * r_min * math.sqrt(k_n / m_min)
             # the wall's fastest mode: on its own contacts, one per grain of the layer under it
             # (a flat wall) or two per wall grain (rough)
