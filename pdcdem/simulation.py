@@ -105,7 +105,8 @@ class Simulation:
     State: `grains` (this rank's, state.Grains), `step_count`, `t`, `dt`, `n_steps` (to
     time.t_end), `stats` (the last step's contact statistics, reduced over the ranks),
     `wall_force`, `strips` (the decomposition), `box`. Operations: `integrator`,
-    `neighbours`, `guard`, `recorders`. Methods marked collective must be called on every
+    `neighbours`, `guard`, `recorders`, and `boundary` (operations/walls.py: a pressure-
+    controlled top wall or rough walls; None otherwise). Methods marked collective must be called on every
     rank together.
     """
 

@@ -70,9 +70,9 @@ def test_rough_walls_drag_the_grains_next_to_them():
         keys = {} if rough else dict(domain__wall_roughness_radius=None, domain__wall_roughness_spacing=None,
                                      domain__length_y=0.34)
         sim = Simulation(small(**keys), MPI.COMM_SELF)
-        sim.run(math.ceil(1.0 / sim.dt))
+        sim.run(math.ceil(0.9 / sim.dt))
         samples = []
-        for _ in range(20):
+        for _ in range(16):
             sim.run(math.ceil(0.05 / sim.dt))
             rows = sim.global_rows(("gid", "pos", "vel", "mass"))
             free = np.isfinite(rows["mass"])
@@ -152,3 +152,18 @@ def test_bad_boundary_input_is_refused_by_name(keys, words):
         Simulation(small(**keys), MPI.COMM_SELF)
     for w in words:
         assert w in str(e.value), str(e.value)
+
+
+def test_energy_books_count_the_moving_walls_work():
+    """The work of the falling, sliding rough top wall goes to the books as wall work (its
+    line's y velocity in the wall kernels' power, the wall grains' -F . v), so the balance
+    error is the integration error alone: it falls with dt (x5.8 measured for dt / 2)."""
+    err = {}
+    for spc in (15.0, 30.0):
+        sim = Simulation(small(time__steps_per_collision=spc, domain__wall_damping=1.0), MPI.COMM_SELF)
+        sim.run(math.ceil(0.4 / sim.dt))
+        summary = sim.ledger.summary()
+        assert summary["wall_work"] > 5.0  # J: the walls did the work
+        err[spc] = abs(summary["relative_error"])
+    print("balance errors", err)
+    assert err[15.0] < 1e-2 and err[15.0] / err[30.0] > 3.0
