@@ -127,7 +127,8 @@ class Simulation:
         self.forces = ContactForces(scene, self.n_points, self.slots)
         self.law = self.forces.law
 
-        # the walls' operation (pressure-controlled top wall, rough walls), or None
+        # the walls' operation (pressure-controlled top wall, rough walls), or None; refuses
+        # boundary keys that do not fit the boundary
         self.boundary = Boundary.of(scene)
         start = initial if initial is not None else (self.boundary.initial(scene, from_scene) if self.boundary
                                                      else from_scene(scene))

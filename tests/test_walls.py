@@ -139,6 +139,7 @@ def test_wall_grains_move_with_the_wall_and_are_not_counted_as_grains():
     (dict(domain__y_boundary="lees_edwards", domain__top_wall="fixed", domain__wall_pressure=None),
      ["wall_roughness", "y_boundary"]),
     (dict(domain__top_wall="fixed"), ["domain.wall_pressure", "top_wall = 'fixed'"]),
+    (dict(domain__shear_rate=2.0), ["domain.shear_rate", "Lees-Edwards key", "y_boundary = 'walls'"]),
     (dict(domain__wall_pressure=None), ["needs domain.wall_pressure"]),
     (dict(domain__wall_roughness_spacing=0.039), ["wall_roughness_spacing", "must lie in"]),
     (dict(domain__wall_roughness_spacing=0.08), ["wall_roughness_spacing", "must lie in"]),

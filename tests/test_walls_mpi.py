@@ -56,5 +56,7 @@ def test_pressure_wall_and_rough_walls_give_the_same_bits_on_one_and_two_ranks(m
     assert WORLD.allgather(sim.boundary.y)[0] == sim.boundary.y
     migrated = sim.strips.sum([sim.strips.counters["migrated"]])[0]
     assert migrated > 0
-    if balance:
-        assert sim.strips.edges[-1] == sim.strips.y_top or sim.strips.sum([sim.strips.counters["balances"]])[0] >= 1
+    if balance:  # the strips were rebalanced up to the wall, which had come down
+        assert sim.strips.sum([sim.strips.counters["balances"]])[0] >= 1
+        assert sim.strips.edges[-1] < 0.38 - 0.03 and np.array_equal(WORLD.allgather(sim.strips.edges)[0],
+                                                                     sim.strips.edges)

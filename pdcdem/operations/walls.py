@@ -99,6 +99,11 @@ def check_keys(s):
                 raise SceneError(f"{s.source}: {key} is set but domain.y_boundary = {s['domain.y_boundary']!r} has "
                                  "no wall; remove it")
         return False
+    from ..scene import KEYS
+    if s["domain.shear_rate"] != KEYS["domain.shear_rate"].default:
+        raise SceneError(f"{s.source}: domain.shear_rate = {s['domain.shear_rate']} is a Lees-Edwards key, but "
+                         "domain.y_boundary = 'walls': the walls' speeds (domain.wall_velocity_bottom/top) set the "
+                         "shear; remove it or use domain.y_boundary = 'lees_edwards'")
     if pressure and s["domain.wall_pressure"] is None:
         raise SceneError(f"{s.source}: domain.top_wall = 'pressure' needs domain.wall_pressure (N/m, the normal "
                          "stress on the top wall)")
