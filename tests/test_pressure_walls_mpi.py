@@ -2,7 +2,7 @@
 falls onto the pack and the flow shears, with the strip edges rebalanced under the moving
 wall.
 
-Run: mpiexec -n 2 python -m pytest tests/test_walls_mpi.py -m mpi --with-mpi
+Run: mpiexec -n 2 python -m pytest tests/test_pressure_walls_mpi.py -m mpi --with-mpi
 """
 import numpy as np
 import pytest
