@@ -34,7 +34,7 @@ from .physics.bundles import ST_CONTACTS, STATS_SIZE
 from .physics.ledger import EN_KINETIC, ENERGY_TERMS, accumulator, read_back
 from .physics.ledger import kinetic_energy as add_kinetic
 from .recorders.energy import EnergyLedger
-from .scene import Scene, SceneError
+from .scene import Scene, SceneError, step_count
 from .state import Grains
 from .timestep import contact_time  # noqa: F401  (re-exported: a scene's t_c)
 
@@ -130,8 +130,9 @@ class Simulation:
         # the walls' operation (pressure-controlled top wall, rough walls), or None; refuses
         # boundary keys that do not fit the boundary
         self.boundary = Boundary.of(scene)
-        start = initial if initial is not None else (self.boundary.initial(scene, from_scene) if self.boundary
-                                                     else from_scene(scene))
+        start = initial if initial is not None else (self.boundary.initial(scene, lambda s: from_scene(s, self.comm))
+                                                     if self.boundary else from_scene(scene, self.comm))
+        self.preparation = start.info  # what made the initial state (compressed_pack, file), or None
         pos, vel, radius = start.pos, start.vel, start.radius
         angle, spin = start.angle, start.spin
         mass, inertia = grain_mass(scene, radius)
@@ -142,7 +143,7 @@ class Simulation:
                                                                                      angle, spin)
         self.step_count = 0
         self.t = 0.0
-        self.n_steps = int(math.ceil(scene["time.t_end"] / self.dt - 1e-9))
+        self.n_steps = step_count(scene, self.dt)  # (SceneError if too many to count)
 
         self.box = self._box(pos)
         r_max = float(radius.max())

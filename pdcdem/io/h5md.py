@@ -8,7 +8,11 @@ crash or a SIGTERM leaves a readable file.
                                 fields: id, position, velocity, angle, spin, radius; rows in
                                 global-id order, so the file does not depend on the ranks
 /observables/profiles/<q>/      step, time, value [frame][bin] (see analysis/profiles.py)
+/observables/stress/<q>/        step, time, value [frame][bin]... (analysis/stress.py)
+/observables/wall_stress/<q>/   step, time, value [frame][wall]
 /observables/<name>             impact traces and summaries (rank 0)
+/contacts/                      output.contacts: every contact at each snapshot, rows of all
+                                frames one after the other (frame_start, frame_count per frame)
 
 Next to it: NAME.xmf (ParaView), NAME.checkpoint.h5 (restart, io/checkpoint.py) and, with
 the virtual writer, NAME.h5.parts/ (the per-rank files its datasets point into).
@@ -24,7 +28,7 @@ import h5py
 import numpy as np
 
 from .. import __version__
-from .collective import ENV, H5Set, has_mpio, id_blocks, writer_kind
+from .collective import DISK, ENV, Disk, H5Set, has_mpio, id_blocks, writer_kind, writing
 
 # H5MD element -> (Grains attribute, per-grain shape, dtype, unit)
 SNAPSHOT_FIELDS = {
@@ -37,10 +41,17 @@ SNAPSHOT_FIELDS = {
 }
 GRAINS = "particles/grains"
 PROFILES = "observables/profiles"
+CONTACTS = "contacts"
+STRESS = "observables/stress"
+WALL_STRESS = "observables/wall_stress"
 
 
 class OutputError(ValueError):
-    """An existing output file that a restart cannot continue."""
+    """An output that cannot be written or continued; the message names the file and the fix."""
+
+
+# bytes of the HDF5 objects an output adds besides its data (headers, links, attributes)
+HEADER_BYTES = 16 * 1024
 
 
 def table_of(fields: dict, spec: dict) -> np.ndarray:
@@ -65,19 +76,23 @@ def run_parameters(sim, kind: str) -> dict:
     return {"scene_name": sim.scene["scene.name"], "scene_toml": sim.scene.to_toml(),
             "scene_source": sim.scene.source, "dt": sim.dt, "ranks": sim.strips.size, "writer": kind,
             "code_version": __version__, "h5py_version": h5py.__version__,
-            "hdf5_version": h5py.version.hdf5_version}
+            "hdf5_version": h5py.version.hdf5_version,
+            # how the initial state was prepared (initial.kind = compressed_pack, file)
+            **{f"prepared_{k}": v for k, v in (getattr(sim, "preparation", None) or {}).items()}}
 
 
 class Output:
     """One run's file. Every method is collective: all ranks call it at the same step."""
 
     def __init__(self, path: Path, strips, comm, n_grains: int, parameters: dict, box=None,
-                 writer: str | None = None, resume_step: int | None = None, log=None):
+                 writer: str | None = None, resume_step: int | None = None, log=None, disk: Disk = DISK):
+        """disk: free space asked before each output, and the stall watchdog (collective.Disk)."""
         self.path = Path(path)
         self.strips, self.rank = strips, strips.rank
         self.n_grains = int(n_grains)
         self.kind = writer_kind(writer)
-        self.file = H5Set(self.path, strips, self.kind, comm)
+        self.disk = disk
+        self.file = H5Set(self.path, strips, self.kind, comm, disk=disk)
         self.frames: list[tuple[int, float]] = []  # (step, time) of the snapshots, on every rank
         self.seconds = 0.0  # wall time spent writing snapshots
         self.log = log or (lambda text: None)
@@ -91,12 +106,15 @@ class Output:
             self._create(parameters, box)
 
     @classmethod
-    def of(cls, sim, path: Path, writer: str | None = None, resume_step: int | None = None) -> "Output":
+    def of(cls, sim, path: Path, writer: str | None = None, resume_step: int | None = None,
+           disk: Disk = DISK) -> "Output":
         kind = writer_kind(writer)
         n = int(sim.strips.sum([len(sim.grains)])[0])
-        return cls(path, sim.strips, sim.comm, n, run_parameters(sim, kind), sim.box, kind, resume_step, sim.log)
+        return cls(path, sim.strips, sim.comm, n, run_parameters(sim, kind), sim.box, kind, resume_step, sim.log,
+                   disk)
 
     def _create(self, parameters: dict, box):
+        self.file.check_space(HEADER_BYTES + sum(len(str(v)) for v in parameters.values()) if self.rank == 0 else 0)
         self.file.clear()
         with self.file.open("w") as h:
             h.attrs("h5md", {"version": np.array([1, 1])})
@@ -113,7 +131,42 @@ class Output:
                 h.attrs(f"{GRAINS}/box", {"dimension": 2, "boundary": np.array(["none", "none"], dtype="S8")})
 
     def _resume(self, step: int, parameters: dict):
-        """Continue an existing file after a restart at `step`: drop what came after it."""
+        """Continue an existing file after a restart at `step`: drop what came after it.
+        Every rank reads the same file, so all reach the same verdict on a bad one."""
+        try:
+            self._resume_read(step)
+        except OutputError:
+            raise
+        except (OSError, KeyError, ValueError, RuntimeError) as e:
+            text = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+            raise OutputError(f"the snapshot file {self.path} cannot be continued ({text}): it may be truncated or "
+                              "corrupt; move it aside and restart with --new-snapshots to write a new one from the "
+                              "checkpoint's step") from None
+        self.file.sync()  # nobody opens it for writing while another rank still reads (file locks)
+        self.file.check_space(HEADER_BYTES if self.rank == 0 else 0)
+        with self.file.open("a") as h:
+            for name in SNAPSHOT_FIELDS:
+                for item in ("value", "step", "time"):
+                    h.truncate(f"{GRAINS}/{name}/{item}", self._keep_snap)
+            for group, names in self._series.items():
+                for name in names:
+                    for item in ("value", "step", "time"):
+                        h.truncate(f"{group}/{name}/{item}", self._keep[group])
+            h.attrs("parameters", {"restarted_at_steps": np.append(self._restarts, step),
+                                   "ranks_after_restart": self.strips.size})
+        self.file.sync()
+        if self.rank == 0:  # the contact frames after the restart's step
+            with h5py.File(self.path, "a") as f:
+                for group in _contact_groups(f):
+                    g = f[group]
+                    keep = int(np.sum(g["frame_step"][:] <= step))
+                    rows = int(g["frame_start"][keep - 1] + g["frame_count"][keep - 1]) if keep else 0
+                    for name, d in g.items():
+                        if isinstance(d, h5py.Dataset):
+                            d.resize(keep if name.startswith("frame_") else rows, axis=0)
+        self.file.sync()
+
+    def _resume_read(self, step: int):
         with h5py.File(self.path, "r") as f:  # every rank reads; nobody writes yet
             par = f["parameters"].attrs
             was, parts = str(par.get("writer", "mpio")), int(par.get("part_files", 0))
@@ -125,24 +178,22 @@ class Output:
             snap = f[f"{GRAINS}/position/step"][:] if f"{GRAINS}/position/step" in f else np.zeros(0, int)
             times = f[f"{GRAINS}/position/time"][:] if len(snap) else np.zeros(0)
             keep_snap = int(np.sum(snap <= step))
-            keep_prof = 0
-            if f"{PROFILES}/complete/value" in f:
-                p_step = f[f"{PROFILES}/complete/step"][:]
-                complete = f[f"{PROFILES}/complete/value"][:]
-                # a window cut short by the stop is continued by the restarted run
-                keep_prof = int(np.sum((p_step < step) | ((p_step == step) & (complete == 1))))
-            profile_series = list(f[PROFILES].keys()) if PROFILES in f else []
-            restarts = np.asarray(par.get("restarted_at_steps", np.zeros(0, np.int64)), np.int64)
-        self.file.sync()  # nobody opens it for writing while another rank still reads (file locks)
-        with self.file.open("a") as h:
-            for name in SNAPSHOT_FIELDS:
-                for item in ("value", "step", "time"):
-                    h.truncate(f"{GRAINS}/{name}/{item}", keep_snap)
-            for name in profile_series:
-                for item in ("value", "step", "time"):
-                    h.truncate(f"{PROFILES}/{name}/{item}", keep_prof)
-            h.attrs("parameters", {"restarted_at_steps": np.append(restarts, step),
-                                   "ranks_after_restart": self.strips.size})
+            keep = {}  # windowed series: frames to keep
+            for group in (PROFILES, STRESS):
+                keep[group] = 0
+                if f"{group}/complete/value" in f:
+                    p_step = f[f"{group}/complete/step"][:]
+                    complete = f[f"{group}/complete/value"][:]
+                    # a window cut short by the stop is continued by the restarted run
+                    keep[group] = int(np.sum((p_step < step) | ((p_step == step) & (complete == 1))))
+            if WALL_STRESS in f:  # per-sample series: the samples up to the checkpoint's step
+                first = next(iter(f[WALL_STRESS].keys()))
+                keep[WALL_STRESS] = int(np.sum(f[f"{WALL_STRESS}/{first}/step"][:] <= step))
+            if keep_snap and GRAINS + "/position/value" in f:
+                f[GRAINS + "/position/value"][keep_snap - 1]  # the frame it continues after must read
+            self._series = {group: list(f[group].keys()) for group in keep if group in f}
+            self._restarts = np.asarray(par.get("restarted_at_steps", np.zeros(0, np.int64)), np.int64)
+        self._keep_snap, self._keep = keep_snap, keep
         self.frames = [(int(s), float(t)) for s, t in zip(snap[:keep_snap], times[:keep_snap])]
 
     # ---- snapshots
@@ -152,6 +203,11 @@ class Output:
         rows, offset = id_blocks(self.strips, table_of(fields, SNAPSHOT_FIELDS), self.n_grains)
         cols = columns_of(rows, SNAPSHOT_FIELDS)
         first = not self.frames
+        xmf = None
+        if self.rank == 0:
+            from .xdmf import xdmf_text
+            xmf = xdmf_text(self.path.name, self.frames + [(int(step), float(t))], self.n_grains)
+        self.file.check_space(rows.nbytes + (len(xmf) + HEADER_BYTES if self.rank == 0 else 0))
         with self.file.open("a") as h:
             h.set_block(offset, len(rows), self.n_grains)
             base = f"{GRAINS}/position"
@@ -170,8 +226,35 @@ class Output:
         self.frames.append((int(step), float(t)))
         if self.rank == 0:
             from .xdmf import write_xdmf
-            write_xdmf(self.path, self.frames, self.n_grains)
+            write_xdmf(self.path, self.frames, self.n_grains, text=xmf)
         self.seconds += time.perf_counter() - t0
+
+    # ---- contacts of a snapshot (output.contacts)
+    def contacts(self, step: int, t: float, tables: dict | None, units: dict | None = None,
+                 attrs: dict | None = None):
+        """Collective: one frame of contact tables, {group: {field: array}} on rank 0 (None
+        elsewhere), the rows of a group the same count for every field. Each group holds
+        its fields' rows of all frames one after the other, and per frame frame_step,
+        frame_time, frame_start (its first row) and frame_count; rank 0 writes with serial
+        h5py once the collective opens have closed."""
+        if self.rank == 0 and tables is not None:
+            with h5py.File(self.path, "a") as f:
+                for group, fields in tables.items():
+                    g = f.require_group(group)
+                    n = len(next(iter(fields.values())))
+                    start = int(g["frame_start"][-1] + g["frame_count"][-1]) if "frame_start" in g and \
+                        len(g["frame_start"]) else 0
+                    for name, value in (("frame_step", step), ("frame_time", t), ("frame_start", start),
+                                        ("frame_count", n)):
+                        _append(g, name, np.asarray([value], np.float64 if name == "frame_time" else np.int64))
+                    for name, value in fields.items():
+                        _append(g, name, np.asarray(value))
+                        if units and units.get(name) and "unit" not in g[name].attrs:
+                            g[name].attrs["unit"] = units[name]
+                    g["frame_time"].attrs["unit"] = "s"
+                    for key, value in (attrs or {}).get(group, {}).items():
+                        g.attrs[key] = value
+        self.file.sync()
 
     # ---- time series of small arrays that rank 0 holds (profiles)
     def series(self, group: str, step: int, t: float, values: dict, shapes: dict,
@@ -180,6 +263,9 @@ class Output:
         """Append one frame to group/<name>/{step,time,value} for each name of `shapes`;
         `values` holds the arrays on rank 0 (None elsewhere). step/time are shared links."""
         names = list(shapes)
+        size = sum(np.asarray(v).nbytes for v in values.values()) if values is not None else 0
+        self.file.check_space(size + sum(np.asarray(v).nbytes for v in (static or {}).values()) +
+                              (HEADER_BYTES if self.rank == 0 else 0))
         with self.file.open("a") as h:
             first = not h.exists(f"{group}/{names[0]}/step")
             h.append_global(f"{group}/{names[0]}/step", step, (), np.int64)
@@ -202,8 +288,10 @@ class Output:
     def observable(self, name: str, data: dict | None, attrs: dict | None = None):
         """Collective: rank 0 writes `data` (others pass None) with serial h5py, after all
         collective opens have closed; every rank returns once the file is whole again."""
+        size = sum(np.asarray(v).nbytes for v in data.values()) if self.rank == 0 and data is not None else 0
+        self.file.check_space(size + HEADER_BYTES if self.rank == 0 else 0)
         if self.rank == 0 and data is not None:
-            with h5py.File(self.path, "a") as f:
+            with writing(self.path), h5py.File(self.path, "a") as f:
                 obs = f.require_group("observables")
                 if name in obs:
                     del obs[name]
@@ -213,6 +301,26 @@ class Output:
                 for key, value in (attrs or {}).items():
                     group.attrs[key] = value
         self.file.sync()
+
+
+def _append(group, name: str, rows: np.ndarray):
+    """Append rows along axis 0 to a resizable dataset of the group (created on first use)."""
+    if name not in group:
+        group.create_dataset(name, shape=(0,) + rows.shape[1:], maxshape=(None,) + rows.shape[1:],
+                             dtype=rows.dtype, chunks=(4096,) + rows.shape[1:])
+    d = group[name]
+    d.resize(d.shape[0] + len(rows), axis=0)
+    d[d.shape[0] - len(rows):] = rows
+
+
+def _contact_groups(f) -> list:
+    out = []
+    if CONTACTS in f:
+        f[CONTACTS].visititems(lambda name, obj: out.append(f"{CONTACTS}/{name}")
+                               if isinstance(obj, h5py.Group) and "frame_step" in obj else None)
+        if "frame_step" in f[CONTACTS]:
+            out.append(CONTACTS)
+    return out
 
 
 def _user() -> str:
