@@ -63,7 +63,7 @@ def run_pair(pos, radius, n_p, angle=(0.0, 0.0), vel=((0.0, 0.0), (0.0, 0.0)), s
     new = history.empty(2, slots)
     sums = Sums(force=np.zeros((2, 2)), torque=np.zeros(2), contact_points=np.zeros(2, np.int64),
                 point_force=np.zeros((2, n_p, 2)), point_alpha=np.zeros((2, n_p)), wall_force=np.zeros((0, 2)),
-                stats=np.zeros(STATS_SIZE), energy=accumulator(), contact_log=np.zeros((0, LOG_WIDTH)),
+                wall_sum=np.zeros((0, 70), np.int64), stats=np.zeros(STATS_SIZE), energy=accumulator(), contact_log=np.zeros((0, LOG_WIDTH)),
                 contact_count=np.zeros(1, np.int64))
     dcdem_forces(tuple(rows), tuple(surface), tuple(lists), law_array(law), old, new, float(dt), tuple(sums))
     return sums, History(*new)
