@@ -19,7 +19,7 @@ SLIP_MAX = 0.06  # m/s, of the walls' 0.2 m/s
 # P = 500 N/m (k_n / P = 1000), walls at +-0.2 m/s: the loose pack compacts in about 0.5 s,
 # then shears at I ~ 0.1 (gamma_dot ~ 1.6 /s). zeta = 0.25 lets the wall fall faster
 # onto the loose pack than the default critical damping (its terminal speed is P / c).
-SMALL = dict(grains__count=55, grains__radius=0.02, domain__length_x=0.4, domain__length_y=0.38,
+SMALL = dict(grains__count=55, grains__radius=0.02, grains__distribution="monodisperse", domain__length_x=0.4, domain__length_y=0.38,
              domain__wall_pressure=500.0, domain__wall_damping=0.25, domain__wall_roughness_radius=0.02,
              domain__wall_roughness_spacing=None, domain__wall_velocity_bottom=-0.2,
              domain__wall_velocity_top=0.2, output__progress=False, output__profiles=False)

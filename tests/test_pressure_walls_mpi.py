@@ -14,7 +14,7 @@ from pdcdem.simulation import Simulation
 
 WORLD = MPI.COMM_WORLD
 STATE = ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n", "h_partner", "h_point", "h_xi", "h_w")
-SMALL = dict(grains__count=55, grains__radius=0.02, domain__length_x=0.4, domain__length_y=0.38,
+SMALL = dict(grains__count=55, grains__radius=0.02, grains__distribution="monodisperse", domain__length_x=0.4, domain__length_y=0.38,
              domain__wall_pressure=500.0, domain__wall_damping=0.25, domain__wall_roughness_radius=0.02,
              domain__wall_roughness_spacing=None, domain__wall_velocity_bottom=-0.2,
              domain__wall_velocity_top=0.2, initial__fluctuation=0.2, output__progress=False,
