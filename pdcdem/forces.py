@@ -19,8 +19,8 @@ from .physics.bundles import LOG_WIDTH, STATS_SIZE, History, Lists, Rows, Sums, 
 from .physics.ledger import accumulator, body_force
 from .state import resized
 
-assert Sums._fields == ("force", "torque", "contact_points", "point_force", "point_alpha", "wall_force", "stats",
-                       "energy", "contact_log", "contact_count") and History._fields == ("count", "partner", "point", "xi", "weight")
+assert Sums._fields == ("force", "torque", "contact_points", "point_force", "point_alpha", "wall_force", "wall_sum",
+                       "stats", "energy", "contact_log", "contact_count") and History._fields == ("count", "partner", "point", "xi", "weight")
 MEASURES = ("paper", "partner", "symmetric")
 CANDIDATES = ("ds", "ds_plus_overlap")
 _NO_POINTS = (np.zeros((0, 1, 2)), np.zeros((0, 1)))
@@ -102,13 +102,14 @@ class ContactForces:
             stats[:] = 0.0
             energy[:] = 0
             sim.wall_force[:] = 0.0
+            sim.wall_sum[:] = 0
         else:
             self._pack(sim)
             point_force, point_alpha = self._point_buffers(sim, n_own) if self.dcdem else _NO_POINTS
             log = self._log_buffers(sim, n_own)
             # in Sums' order (checked above; built positionally: the keyword form costs ~1 us a step)
-            sums = (g.force, g.torque, sim.contact_points, point_force, point_alpha, sim.wall_force, stats, energy,
-                    log[0], log[1])
+            sums = (g.force, g.torque, sim.contact_points, point_force, point_alpha, sim.wall_force, sim.wall_sum, stats,
+                    energy, log[0], log[1])
             old_t = (g.h_n, g.h_partner, g.h_point, g.h_xi, g.h_w)  # History's order
             if self.dcdem:
                 sim.point_force, sim.point_alpha = point_force, point_alpha

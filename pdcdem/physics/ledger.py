@@ -157,8 +157,11 @@ def _value(acc, row):
 
 @njit(cache=True)
 def kinetic_energy(n, vel, spin, mass, inertia, acc):
-    """The grains' kinetic energy (translation and spin) into acc[EN_KINETIC], exactly."""
+    """The grains' kinetic energy (translation and spin) into acc[EN_KINETIC], exactly. Grains
+    of infinite mass are wall grains (operations/walls.py): part of a wall, not counted."""
     for a in range(n):
+        if mass[a] == math.inf:
+            continue
         exact_add(acc, EN_KINETIC, 0.5 * (mass[a] * (vel[a, 0] * vel[a, 0] + vel[a, 1] * vel[a, 1])
                                           + inertia[a] * spin[a] * spin[a]))
 
@@ -168,6 +171,8 @@ def body_force(n, vel, mass, g_x, g_y, force, acc):
     """force += m g on the first n grains, and the power of m g at their velocity now into
     acc[EN_GRAVITY_POWER], exactly (so the books have the same bits on any rank count)."""
     for a in range(n):
+        if mass[a] == math.inf:  # a wall grain (operations/walls.py): it moves with its wall
+            continue
         fx = mass[a] * g_x
         fy = mass[a] * g_y
         force[a, 0] += fx
