@@ -168,3 +168,26 @@ def test_energy_books_count_the_moving_walls_work():
         err[spc] = abs(summary["relative_error"])
     print("balance errors", err)
     assert err[15.0] < 1e-2 and err[15.0] / err[30.0] > 3.0
+
+
+def test_the_stress_recorder_follows_the_pressure_wall():
+    """output.stress's wall series record the moving wall's height and y velocity at each
+    sample, as the wall operation has them."""
+    from pdcdem.recorders import Stress
+    sim = Simulation(small(output__stress=True, output__profile_every=0.01, output__profile_window=0.1), MPI.COMM_SELF)
+    stress = sim.add_recorder(Stress(sim, None))
+    sim.run(math.ceil(0.3 / sim.dt))
+    heights = np.array([w["height"][1] for _, _, w in stress.wall_rows])
+    vy = np.array([w["velocity_y"][1] for _, _, w in stress.wall_rows])
+    assert len(heights) >= 25
+    assert heights[-1] < heights[0]  # the top wall falls onto the loose pack
+    assert vy.min() < 0.0  # and it was recorded falling
+    # the recorded velocity is the wall's: the height changes by about v dt between samples
+    dt_samples = 0.01
+    drop = np.diff(heights)
+    mean_v = 0.5 * (vy[1:] + vy[:-1])
+    assert np.allclose(drop, mean_v * dt_samples, rtol=0.2, atol=1e-5)
+    # the wall grains (infinite mass) are part of the walls, not of the binned grains
+    result = stress.written[-1][2]
+    assert np.all(np.isfinite(result["stress_kinetic"])) and np.isfinite(result["cell_inertial_number"])
+    assert 0.0 < stress.rho < np.inf and stress.diameter == pytest.approx(0.04)

@@ -83,8 +83,9 @@ DEFINITIONS = ("compressive-positive 2D stress [N/m], sigma[i, j] with i the for
 SUMS = ("mass", "momentum_x", "momentum_y", "kinetic", "contact", "area", "z_area", "z2_area", "z2_zarea", "n_contacts",
         "sliding", "fabric")
 CELL_SUMS = ("contact", "grains", "z", "grains_2", "z_2", "n_contacts", "sliding", "fabric")
-WALL_QUANTITIES = ("normal_stress", "shear_stress", "force", "height", "velocity_x")
-WALL_UNITS = {"normal_stress": "N m-1", "shear_stress": "N m-1", "force": "N", "height": "m", "velocity_x": "m s-1"}
+WALL_QUANTITIES = ("normal_stress", "shear_stress", "force", "height", "velocity_x", "velocity_y")
+WALL_UNITS = {"normal_stress": "N m-1", "shear_stress": "N m-1", "force": "N", "height": "m", "velocity_x": "m s-1",
+              "velocity_y": "m s-1"}
 
 
 def row_forces(log: np.ndarray) -> np.ndarray:
@@ -173,11 +174,13 @@ def wall_forces(log: np.ndarray, n_walls: int) -> np.ndarray:
 
 def wall_stresses(log: np.ndarray, lines: np.ndarray, length_x: float) -> dict:
     """Per wall: normal and shear stress (compressive positive, tau in the bins' sign: the
-    stress the wall's grains carry), the force on it, its height and x velocity."""
+    stress the wall's grains carry), the force on it, its height and x and y velocity (a
+    pressure-controlled wall moves in y)."""
     force = wall_forces(log, len(lines))
     side = lines[:, 1]
     return {"normal_stress": -side * force[:, 1] / length_x, "shear_stress": side * force[:, 0] / length_x,
-            "force": force, "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy()}
+            "force": force, "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy(),
+            "velocity_y": lines[:, 3].copy()}
 
 
 class StressAccumulator:
@@ -216,14 +219,19 @@ class StressAccumulator:
         y, vx, vy = grains["pos"][:, 1], grains["vel"][:, 0], grains["vel"][:, 1]
         mass, radius = np.asarray(grains["mass"], float), np.asarray(grains["radius"], float)
         n, s = self.n_bins, self.sums
+        # the grains of a rough wall (infinite mass) are part of the wall: their contacts count in
+        # the contact stress (half the branch of each wall contact), not in the kinetic stress,
+        # the grain counts, Z or the fabric
+        free = np.isfinite(mass)
+        fy, fvx, fvy, fm, fr = y[free], vx[free], vy[free], mass[free], radius[free]
         # kinetic: the profiles' area weights (the seam images for Lees-Edwards)
-        yk, vxk, vyk, mk, rk, idx = y, vx, vy, mass, radius, np.arange(len(y))
+        yk, vxk, vyk, mk, rk, idx = fy, fvx, fvy, fm, fr, np.flatnonzero(free)
         if self.le_velocity is not None:
             ly, u = self.height, self.le_velocity
-            lo, hi = y - radius < self.edges[0], y + radius > self.edges[-1]
-            yk = np.concatenate([y, y[lo] + ly, y[hi] - ly])
-            vxk = np.concatenate([vx, vx[lo] + u, vx[hi] - u])
-            vyk, mk, rk, idx = (np.concatenate([a, a[lo], a[hi]]) for a in (vy, mass, radius, idx))
+            lo, hi = fy - fr < self.edges[0], fy + fr > self.edges[-1]
+            yk = np.concatenate([fy, fy[lo] + ly, fy[hi] - ly])
+            vxk = np.concatenate([fvx, fvx[lo] + u, fvx[hi] - u])
+            vyk, mk, rk, idx = (np.concatenate([a, a[lo], a[hi]]) for a in (fvy, fm, fr, idx))
         i, b, area = bin_overlaps(yk, rk, self.edges)
         w = mk[i] * area / (np.pi * rk[i] ** 2)
         v = np.stack([vxk[i], vyk[i]], 1)
@@ -247,6 +255,9 @@ class StressAccumulator:
         c = contacts_of(log)
         c_grain = np.searchsorted(gid, c["grain"])
         z = np.bincount(c_grain, minlength=len(gid)).astype(float)
+        own = free[c_grain]  # the contacts seen from a free grain
+        c = {k: v[own] for k, v in c.items()}
+        c_grain = c_grain[own]
         zi = z[idx[i]]
         s["area"] += np.bincount(b, area, n)
         s["z_area"] += np.bincount(b, area * zi, n)
@@ -265,10 +276,11 @@ class StressAccumulator:
             for q in range(2):
                 s["fabric"][:, p, q] += np.bincount(cb, nn[:, p, q], n)
         cell = self.cell
-        cell["grains"] += len(gid)
-        cell["z"] += z.sum()
-        cell["grains_2"] += np.count_nonzero(z >= 2)
-        cell["z_2"] += z[z >= 2].sum()
+        zf = z[free]
+        cell["grains"] += len(zf)
+        cell["z"] += zf.sum()
+        cell["grains_2"] += np.count_nonzero(zf >= 2)
+        cell["z_2"] += zf[zf >= 2].sum()
         cell["n_contacts"] += len(c_grain)
         cell["sliding"] += c["sliding"].sum()
         cell["fabric"] += nn.sum(0)

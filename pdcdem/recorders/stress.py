@@ -61,7 +61,9 @@ class Stress(Recorder):
         rows = sim.global_rows(("gid", "radius", "mass"))  # collective
         mine = [-np.inf, -np.inf]
         if rows is not None:
-            mine = [2.0 * rows["radius"].mean(), (rows["mass"] / (np.pi * rows["radius"] ** 2)).mean()]
+            free = np.isfinite(rows["mass"])  # not the grains of a rough wall
+            r, m = rows["radius"][free], rows["mass"][free]
+            mine = [2.0 * r.mean(), (m / (np.pi * r ** 2)).mean()]
         self.diameter, self.rho = (float(v) for v in sim.strips.max(mine))
         self.acc = StressAccumulator(self.edges, s["domain.length_x"], le, self.rho, self.diameter)
         self.length_x = float(s["domain.length_x"])
