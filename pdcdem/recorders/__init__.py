@@ -10,13 +10,13 @@
 Triggers: Periodic (every N steps), EveryTime (every t seconds of simulated time),
 FromStep, AtStart, AtEnd, combined with |.
 """
-from .base import NEVER, AtEnd, AtStart, EveryTime, FromStep, Periodic, Recorder, Trigger
+from .base import NEVER, AtEnd, AtStart, EveryTime, FromStep, Periodic, Recorder, Trigger, Windowed
 
 # imported on first use: a run imports only the recorders its scene asks for (and h5py only
 # with a file to write)
 _RECORDERS = {"Checkpoints": "checkpoints", "EnergyLedger": "energy", "ImpactRecorder": "impact",
               "Profiles": "profiles", "Snapshots": "snapshots", "Stress": "stress"}
-__all__ = ["NEVER", "AtEnd", "AtStart", "EveryTime", "FromStep", "Periodic", "Recorder", "Trigger", *_RECORDERS]
+__all__ = ["NEVER", "AtEnd", "AtStart", "EveryTime", "FromStep", "Periodic", "Recorder", "Trigger", "Windowed", *_RECORDERS]
 
 
 def __getattr__(name):

@@ -23,6 +23,8 @@ from __future__ import annotations
 import math
 import sys
 
+import numpy as np
+
 NEVER = sys.maxsize  # a step no run reaches
 
 
@@ -192,3 +194,55 @@ class Recorder:
 
     def restore(self, state: dict):
         """Continue from state_for_checkpoint()'s dict, read back from a checkpoint."""
+
+
+class Windowed(Recorder):
+    """A recorder that samples the run every `output.profile_every` seconds and writes the
+    mean of its samples every `output.profile_window` seconds (a sample at that step belongs
+    to the window) and at the end (a shorter window, marked incomplete): the profiles and the
+    stress. Subclasses set `self.acc` (with reset()) and write `_sample(sim)` and
+    `_write(sim, complete)`."""
+
+    def __init__(self, sim, output, what: str):
+        from ..scene import SceneError
+        s = sim.scene
+        if s["domain.y_boundary"] == "none":
+            raise SceneError(f"{s.source}: output.{what} needs a cell (domain.y_boundary = 'walls' or "
+                             "'lees_edwards'): open boundaries have no height to bin")
+        self.output = output
+        self.every, self.window = s["output.profile_every"], s["output.profile_window"]
+        if self.window < self.every:
+            raise SceneError(f"{s.source}: output.profile_window = {self.window} s is shorter than "
+                             f"output.profile_every = {self.every} s: a window would hold no sample")
+        self.sampling, self.windows = EveryTime(self.every), EveryTime(self.window)
+        super().__init__(self.sampling | self.windows | AtEnd())
+        self.edges = np.linspace(0.0, s["domain.length_y"], s["output.profile_bins"] + 1)
+        self.samples = 0  # in the current window, counted on every rank (acc holds sums on rank 0)
+        self.last_written = None
+
+    def attach(self, sim):
+        super().attach(sim)
+        # a recorder that joins mid-run (switched on at a restart) starts at the next multiples
+        self.next_sample = self.sampling.next_due(sim.step_count)
+        self.next_window = self.windows.next_due(sim.step_count)
+
+    def record(self, sim):
+        step = sim.step_count
+        if step >= self.next_sample:
+            self._sample(sim)
+            self.next_sample = self.sampling.next_due(step)
+        if step >= self.next_window:
+            self._write(sim, complete=True)
+            self.acc.reset()
+            self.samples = 0
+            self.next_window = self.windows.next_due(step)
+
+    def finish(self, sim):
+        if self.samples and self.last_written != sim.step_count:
+            self._write(sim, complete=False)
+
+    def _sample(self, sim):
+        raise NotImplementedError(f"{type(self).__name__}._sample")
+
+    def _write(self, sim, complete: bool):
+        raise NotImplementedError(f"{type(self).__name__}._write")

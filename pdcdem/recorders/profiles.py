@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 
 from ..analysis.profiles import DEFINITIONS, QUANTITIES, UNITS, ProfileAccumulator
-from .base import AtEnd, EveryTime, Recorder
+from .base import Windowed
 
 
-class Profiles(Recorder):
+class Profiles(Windowed):
     """Recorder of the binned profiles (built only when a scene sets output.profiles): a
     sample every output.profile_every seconds, a profile written every output.profile_window
     seconds (a sample at that step belongs to the window) and at the end (a shorter window,
@@ -16,45 +16,11 @@ class Profiles(Recorder):
     name = "profiles"
 
     def __init__(self, sim, output=None):
-        from ..scene import SceneError
+        super().__init__(sim, output, "profiles")
         s = sim.scene
-        if s["domain.y_boundary"] == "none":
-            raise SceneError(f"{s.source}: output.profiles needs a cell (domain.y_boundary = 'walls' or "
-                             "'lees_edwards'): open boundaries have no height to bin")
-        self.output = output
-        self.every, self.window = s["output.profile_every"], s["output.profile_window"]
-        if self.window < self.every:
-            raise SceneError(f"{s.source}: output.profile_window = {self.window} s is shorter than "
-                             f"output.profile_every = {self.every} s: a window would hold no sample")
-        self.sampling, self.windows = EveryTime(self.every), EveryTime(self.window)
-        super().__init__(self.sampling | self.windows | AtEnd())
-        self.edges = np.linspace(0.0, s["domain.length_y"], s["output.profile_bins"] + 1)
         le = sim.box.le_velocity if s["domain.y_boundary"] == "lees_edwards" else None
         self.acc = ProfileAccumulator(self.edges, s["domain.length_x"], le)
-        self.samples = 0  # in the current window, counted on every rank (acc holds sums on rank 0)
-        self.last_written = None
         self.written = []  # (step, time, result) on rank 0, for callers that want them in memory
-
-    def attach(self, sim):
-        super().attach(sim)
-        # a recorder that joins mid-run (profiles switched on at a restart) starts at the next multiples
-        self.next_sample = self.sampling.next_due(sim.step_count)
-        self.next_window = self.windows.next_due(sim.step_count)
-
-    def record(self, sim):
-        step = sim.step_count
-        if step >= self.next_sample:
-            self._sample(sim)
-            self.next_sample = self.sampling.next_due(step)
-        if step >= self.next_window:
-            self._write(sim, complete=True)
-            self.acc.reset()
-            self.samples = 0
-            self.next_window = self.windows.next_due(step)
-
-    def finish(self, sim):
-        if self.samples and self.last_written != sim.step_count:
-            self._write(sim, complete=False)
 
     def _sample(self, sim):
         rows = sim.global_rows(("gid", "pos", "vel", "spin", "mass", "radius"))  # collective

@@ -6,7 +6,7 @@ import numpy as np
 
 from ..analysis.stress import (BIN_SCALARS, BIN_TENSORS, DEFINITIONS, UNITS, WALL_QUANTITIES, WALL_UNITS,
                                StressAccumulator, wall_stresses)
-from .base import AtEnd, EveryTime, Recorder
+from .base import Windowed
 
 STRESS = "observables/stress"
 WALL_STRESS = "observables/wall_stress"
@@ -32,7 +32,7 @@ def gathered_log(sim, extra=None):
     return rows[np.argsort(rows[:, 0], kind="stable")]
 
 
-class Stress(Recorder):
+class Stress(Windowed):
     """Recorder of the binned stress (built when a scene sets output.stress): on the bins,
     sampling times and windows of the profiles (output.profile_bins, profile_every,
     profile_window), written to `observables/stress` at the end of each window (and a
@@ -42,19 +42,8 @@ class Stress(Recorder):
     wants_contacts = True  # the force kernels keep the contact log at the steps it is due
 
     def __init__(self, sim, output=None):
-        from ..scene import SceneError
+        super().__init__(sim, output, "stress")
         s = sim.scene
-        if s["domain.y_boundary"] == "none":
-            raise SceneError(f"{s.source}: output.stress needs a cell (domain.y_boundary = 'walls' or "
-                             "'lees_edwards'): open boundaries have no height to bin")
-        self.output = output
-        self.every, self.window = s["output.profile_every"], s["output.profile_window"]
-        if self.window < self.every:
-            raise SceneError(f"{s.source}: output.profile_window = {self.window} s is shorter than "
-                             f"output.profile_every = {self.every} s: a stress window would hold no sample")
-        self.sampling, self.windows = EveryTime(self.every), EveryTime(self.window)
-        super().__init__(self.sampling | self.windows | AtEnd())
-        self.edges = np.linspace(0.0, s["domain.length_y"], s["output.profile_bins"] + 1)
         le = sim.box.le_velocity if s["domain.y_boundary"] == "lees_edwards" else None
         # mean diameter and material areal density m / (pi R^2) over all grains, summed on rank 0
         # in global-id order and passed on by a max (the same bits on any number of ranks)
@@ -67,30 +56,8 @@ class Stress(Recorder):
         self.diameter, self.rho = (float(v) for v in sim.strips.max(mine))
         self.acc = StressAccumulator(self.edges, s["domain.length_x"], le, self.rho, self.diameter)
         self.length_x = float(s["domain.length_x"])
-        self.samples = 0
-        self.last_written = None
         self.written = []    # (step, time, result) on rank 0
         self.wall_rows = []  # (step, time, wall stresses) on rank 0
-
-    def attach(self, sim):
-        super().attach(sim)
-        self.next_sample = self.sampling.next_due(sim.step_count)
-        self.next_window = self.windows.next_due(sim.step_count)
-
-    def record(self, sim):
-        step = sim.step_count
-        if step >= self.next_sample:
-            self._sample(sim)
-            self.next_sample = self.sampling.next_due(step)
-        if step >= self.next_window:
-            self._write(sim, complete=True)
-            self.acc.reset()
-            self.samples = 0
-            self.next_window = self.windows.next_due(step)
-
-    def finish(self, sim):
-        if self.samples and self.last_written != sim.step_count:
-            self._write(sim, complete=False)
 
     def _sample(self, sim):
         log = gathered_log(sim)  # collective
