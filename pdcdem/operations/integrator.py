@@ -32,14 +32,7 @@ class Integrator:
         dt = sim.dt
         g = sim.grains
         predict(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
-        if sim.boundary is not None:  # a moving wall drifts with the grains
-            sim.boundary.drift()
-        sim.step_count += 1
-        sim.t = sim.step_count * dt
-        if sim.fault is not None:
-            sim.fault.apply(sim)
-        sim.timers["integrate"] += time.perf_counter() - t0
-        sim.neighbours.after_move()
+        self._moved(sim, t0)
         g = sim.grains
         # the old forces for the correction: the arrays themselves, the new ones go to
         # last step's spare pair (cheaper than copying them)
@@ -58,20 +51,26 @@ class Integrator:
         sim.timers["integrate"] += t2 - t1
         return t2
 
+    @staticmethod
+    def _moved(sim, t0):
+        """After the drift: a moving wall drifts with the grains, the step and time advance,
+        then the neighbour schedule (a refresh of the halo, or a rebuild)."""
+        if sim.boundary is not None:
+            sim.boundary.drift()
+        sim.step_count += 1
+        sim.t = sim.step_count * sim.dt
+        if sim.fault is not None:
+            sim.fault.apply(sim)
+        sim.timers["integrate"] += time.perf_counter() - t0
+        sim.neighbours.after_move()
+
     def _euler_step(self):
         sim = self.sim
         t0 = time.perf_counter()
         g = sim.grains
         dt = sim.dt
         kick_drift(len(g), g.pos, g.angle, g.vel, g.spin, g.force, g.torque, *self.kick, dt)
-        if sim.boundary is not None:
-            sim.boundary.drift()
-        sim.step_count += 1
-        sim.t = sim.step_count * dt
-        if sim.fault is not None:
-            sim.fault.apply(sim)
-        sim.timers["integrate"] += time.perf_counter() - t0
-        sim.neighbours.after_move()
+        self._moved(sim, t0)
         sim.compute_forces(dt)
         if sim.boundary is not None:
             sim.boundary.after_forces()
