@@ -1,5 +1,5 @@
 """Distributed-contact DEM: agreement with DEM where it must agree, robustness where the
-literal method breaks (SPEC sections 3 and 8)."""
+literal method breaks (docs/model.md §4, §12)."""
 import math
 
 import numpy as np
@@ -31,7 +31,7 @@ def test_effective_stiffness_softer_with_more_points():
 
 
 def test_paper_overlap_measure_is_stiff_at_coarse_resolution():
-    """SPEC 3.9: the literal (r_A - r_B).n_A adds ~ds^2/(2R) of spurious overlap; at Np = 50
+    """docs/model.md §4: the literal (r_A - r_B).n_A adds ~ds^2/(2R) of spurious overlap; at Np = 50
     contact starts before the grains touch, so the force at peak is far above k_n * overlap."""
     _, dc = run_impact(scene__method="dcdem", dcdem__points=50, dcdem__overlap_measure="paper")
     k_eff = dc.summary["peak_normal_force"] / dc.summary["peak_overlap"]

@@ -1,4 +1,4 @@
-"""Standard DEM against analytic linear spring-dashpot results (SPEC sections 2 and 8)."""
+"""Standard DEM against analytic linear spring-dashpot results (docs/model.md §2-3)."""
 import math
 
 import numpy as np

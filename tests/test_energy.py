@@ -46,7 +46,7 @@ def test_dem_ledger_with_friction_converges():
 
 
 def test_friction_gain_of_the_coulomb_reset_is_reported():
-    """SPEC 2's reset xi = +-mu|F_n|/k_t loads the spring when the tangential dashpot pushes the
+    """The slip reset (docs/model.md §2) xi = +-mu|F_n|/k_t loads the spring when the tangential dashpot pushes the
     trial force over the cap: energy from nowhere, which the ledger shows. Without the
     tangential dashpot there is none."""
     assert ledger(400, scene__method="dem", contact__e_n=0.8, contact__mu=0.1)["friction_gain"] > 1e-4

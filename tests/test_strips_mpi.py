@@ -1,4 +1,4 @@
-"""Strip decomposition on 2 ranks (SPEC sections 5 and 8): the same trajectories as 1 rank to
+"""Strip decomposition on 2 ranks (docs/model.md §6): the same trajectories as 1 rank to
 the bit while grains cross the strip edge, the periodic x seam and the Lees-Edwards seam; no
 grain lost or duplicated; momentum balance; the Lees-Edwards shear profile; load balance.
 
