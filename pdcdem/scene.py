@@ -572,7 +572,7 @@ def load(name_or_path: str, overrides: list[str] = ()) -> Scene:
         table.setdefault(section, {})[name] = value
         changed.setdefault(section, {})[name] = value
     scene = from_dict(table, source)
-    return Scene(scene._values, source, notes + [n.replace(f"{source}: ", f"--set ", 1) for n in
+    return Scene(scene._values, source, notes + [n.replace(f"{source}: ", "--set ", 1) for n in
                                                  unused_keys(changed, scene)], stated=scene._stated)
 
 

@@ -1,6 +1,5 @@
 """Distributed-contact DEM: agreement with DEM where it must agree, robustness where the
 literal method breaks (docs/model.md §4, §12)."""
-import math
 
 import numpy as np
 import pytest

@@ -1,7 +1,6 @@
 """Gravity (domain.gravity): a body force m g on every grain, counted by the energy ledger."""
 import math
 
-import numpy as np
 import pytest
 from mpi4py import MPI
 

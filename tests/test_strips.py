@@ -1,6 +1,5 @@
 """Strip geometry without MPI partners: refusal of thin strips, balanced edges, the
 Lees-Edwards seam arithmetic, halo rows and images on one rank (docs/model.md §6)."""
-import math
 import os
 import shutil
 import subprocess

@@ -1,7 +1,5 @@
 """Walls (physics/walls.py): the DCDEM wall moment and angular momentum about the contact."""
-import math
 
-import numpy as np
 import pytest
 from mpi4py import MPI
 

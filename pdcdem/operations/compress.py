@@ -54,7 +54,6 @@ class _Stages:
     """Runs the stages on every rank of comm; holds the current global state (same on all)."""
 
     def __init__(self, scene, comm):
-        from ..scene import SceneError  # noqa: F401
         self.comm = comm
         walls = scene["domain.y_boundary"] == "walls"
         changes = dict(scene__method="dem", domain__shear_rate=0.0, domain__wall_velocity_bottom=0.0, domain__wall_velocity_top=0.0,

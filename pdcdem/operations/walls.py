@@ -138,7 +138,6 @@ class Boundary:
         self.n_row = 0
         self.spacing = None
         if self.rough:
-            lx = s["domain.length_x"]
             self.spacing_key = s["domain.wall_roughness_spacing"]
         self.y = s["domain.length_y"]
         self.v = self.v_slow = 0.0

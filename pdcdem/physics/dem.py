@@ -10,9 +10,8 @@ import math
 from numba import njit
 
 from ..contact.law import contact, damping_n, law_of, reduced_mass, sliding
-from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID,  # noqa: F401 (re-exported)
-                      ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, STATS_SIZE, History, Lists, Rows, Sums,
-                      begin_step, log_contact, note_overlap, note_seam_work)
+from .bundles import (ST_CONTACTS, ST_OVERFLOW, History, Lists, Rows, Sums, begin_step, log_contact, note_overlap,
+                      note_seam_work)
 from .history import note_dropped, recall, store
 from .ledger import note_energy
 

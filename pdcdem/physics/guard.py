@@ -9,7 +9,7 @@ is, taken inside the velocity Verlet correction's pass: a separate pass over the
 """
 from numba import njit
 
-from .dem import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_POINTS, ST_OVERFLOW, STATS_SIZE
+from .bundles import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_POINTS, ST_OVERFLOW, STATS_SIZE
 
 # the flags (maxed over ranks): the squared displacement since the list build after the next
 # drift, and whether any flag calls for the guard's attention (GF_ALARM)
