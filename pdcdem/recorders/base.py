@@ -200,8 +200,8 @@ class Windowed(Recorder):
     """A recorder that samples the run every `output.profile_every` seconds and writes the
     mean of its samples every `output.profile_window` seconds (a sample at that step belongs
     to the window) and at the end (a shorter window, marked incomplete): the profiles and the
-    stress. Subclasses set `self.acc` (with reset()) and write `_sample(sim)` and
-    `_write(sim, complete)`."""
+    stress. Subclasses set `self.acc` (with reset(), result(), samples) and `self.written`, and
+    write `_sample(sim)` and `_write_series(sim, values)`."""
 
     def __init__(self, sim, output, what: str):
         from ..scene import SceneError
@@ -241,8 +241,18 @@ class Windowed(Recorder):
         if self.samples and self.last_written != sim.step_count:
             self._write(sim, complete=False)
 
+    def _write(self, sim, complete: bool):
+        """The window's result (rank 0; kept in `written`), then the subclass's series of it."""
+        self.last_written = sim.step_count
+        values = None
+        if sim.strips.rank == 0:
+            values = dict(self.acc.result(), samples=self.acc.samples, complete=int(complete))
+            self.written.append((sim.step_count, sim.t, values))
+        if self.output is not None:
+            self._write_series(sim, values)  # collective: every rank writes its part (None off rank 0)
+
     def _sample(self, sim):
         raise NotImplementedError(f"{type(self).__name__}._sample")
 
-    def _write(self, sim, complete: bool):
-        raise NotImplementedError(f"{type(self).__name__}._write")
+    def _write_series(self, sim, values):
+        raise NotImplementedError(f"{type(self).__name__}._write_series")

@@ -30,14 +30,7 @@ class Profiles(Windowed):
             self.acc.add(rows["pos"][free, 1], rows["vel"][free, 0], rows["vel"][free, 1], rows["spin"][free],
                          rows["mass"][free], rows["radius"][free])
 
-    def _write(self, sim, complete: bool):
-        self.last_written = sim.step_count
-        values = None
-        if sim.strips.rank == 0:
-            values = dict(self.acc.result(), samples=self.acc.samples, complete=int(complete))
-            self.written.append((sim.step_count, sim.t, values))
-        if self.output is None:
-            return
+    def _write_series(self, sim, values):
         n = self.acc.n_bins
         shapes = {q: (n,) for q in QUANTITIES} | {"samples": (), "complete": ()}
         attrs = {"bins": n, "sample_every": self.every, "window": self.window, "length_x": self.acc.length_x,

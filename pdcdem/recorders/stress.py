@@ -77,14 +77,7 @@ class Stress(Windowed):
                                       "-side F_y / L_x, shear_stress = side F_x / L_x, F the grains' force on the "
                                       "wall from the contact log (compressive positive, the bins' sign)"})
 
-    def _write(self, sim, complete: bool):
-        self.last_written = sim.step_count
-        values = None
-        if sim.strips.rank == 0:
-            values = dict(self.acc.result(), samples=self.acc.samples, complete=int(complete))
-            self.written.append((sim.step_count, sim.t, values))
-        if self.output is None:
-            return
+    def _write_series(self, sim, values):
         n = self.acc.n_bins
         shapes = {q: (n, 2, 2) for q in BIN_TENSORS} | {q: (n,) for q in BIN_SCALARS}
         shapes |= {f"cell_{q}": (2, 2) for q in BIN_TENSORS} | {f"cell_{q}": () for q in BIN_SCALARS}
