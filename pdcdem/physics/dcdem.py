@@ -68,31 +68,53 @@ def partner_window(d, ex, ey, r_a, r_b, angle_b, reach, n_p):
 
 
 @njit(inline="always")
-def partners_in_window(points, rix, riy, b, lo, hi, reach, out):
-    """Points j of B within reach of r_A^i, in index order from lo, into out; returns their
-    count, or -1 when the window is empty or a point is within round-off of the reach.
+def overlap_bound(measure, rix, riy, rjx, rjy, xa, ya, inv_ra, xb, yb, inv_rb):
+    """The overlap dx^ij that point_overlap would give with exactly radial normals, from the
+    points and the centres alone: with n_A^i = (r_A^i - x_A) / R_A the own measure is
+    w . n_A^i for w = r_A^i - r_B^j, and B's is -w . n_B^j. The chord normal of equi-spaced
+    points on a circle is radial, so this differs from point_overlap only by round-off (of the
+    placed points and their chord normals), which the kernel's `tol` bounds."""
+    wx = rix - rjx
+    wy = riy - rjy
+    own = (wx * (rix - xa) + wy * (riy - ya)) * inv_ra
+    if measure == MEASURE_PAPER:
+        return own
+    partner = -(wx * (rjx - xb) + wy * (rjy - yb)) * inv_rb
+    if measure == MEASURE_PARTNER:
+        return partner
+    return 0.5 * (own + partner)
+
+
+@njit(inline="always")
+def partners_in_window(points, rix, riy, b, lo, hi, reach, out, measure, xa, ya, inv_ra, xb, yb, inv_rb, tol):
+    """Points j of B within reach of r_A^i whose overlap can be positive (overlap_bound > -tol),
+    in index order from lo, into out; returns their count, or -1 when the window is empty or
+    a point is within round-off of the reach.
 
     Replaces the per-point arc (an atan2 and an acos per point i). The partners are the points
     on one arc of B's circle, so consecutive: any range shorter than the circle that holds
-    them all gives them in the order that arc did."""
+    them all gives them in the order that arc did. A point left out by the bound has
+    dx^ij <= 0, which the pair loop would skip: leaving it out changes no sum."""
     if hi < lo:
         return -1
     n_p = points.shape[1]
     j = lo % n_p
     m = 0
     for _ in range(hi - lo + 1):
-        dist2 = (rix - points[b, j, 0]) ** 2 + (riy - points[b, j, 1]) ** 2
+        rjx, rjy = points[b, j, 0], points[b, j, 1]
+        dist2 = (rix - rjx) ** 2 + (riy - rjy) ** 2
         if dist2 < reach * reach:
             if dist2 >= EDGE * (reach * reach):
                 return -1
-            out[m] = j
-            m += 1
+            if overlap_bound(measure, rix, riy, rjx, rjy, xa, ya, inv_ra, xb, yb, inv_rb) > -tol:
+                out[m] = j
+                m += 1
         j = j + 1 if j + 1 < n_p else 0
     return m
 
 
 @njit(inline="always")
-def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out):
+def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out, measure, xa, ya, inv_ra, inv_rb, tol):
     """Points j of B within reach of r_A^i from the arc of B facing it; like partners_in_window."""
     n_p = points.shape[1]
     rho = math.sqrt((rix - xb) ** 2 + (riy - yb) ** 2)
@@ -103,10 +125,24 @@ def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out):
     m = 0
     for kj in range(j_lo, j_hi + 1):
         j = kj % n_p
-        if (rix - points[b, j, 0]) ** 2 + (riy - points[b, j, 1]) ** 2 < reach * reach:
-            out[m] = j
-            m += 1
+        rjx, rjy = points[b, j, 0], points[b, j, 1]
+        if (rix - rjx) ** 2 + (riy - rjy) ** 2 < reach * reach:
+            if overlap_bound(measure, rix, riy, rjx, rjy, xa, ya, inv_ra, xb, yb, inv_rb) > -tol:
+                out[m] = j
+                m += 1
     return m
+
+
+@njit(inline="always")
+def half_arc_bound(r_self, dist, r_reach):
+    """An upper bound of half_arc (same -1 when none) that avoids the acos on small arcs:
+    2 tan(psi / 2) >= psi, from cos psi alone; the acos where that bound is loose."""
+    c = (r_self * r_self + dist * dist - r_reach * r_reach) / (2.0 * r_self * dist)
+    if c >= 1.0:
+        return -1.0
+    if c > 0.5:
+        return 2.0 * math.sqrt((1.0 - c) / (1.0 + c)) * (1.0 + 1e-12)
+    return math.acos(max(c, -1.0)) * (1.0 + 1e-12) + 1e-12
 
 
 @njit(cache=True)
@@ -174,24 +210,79 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         s = touching[c]
         a, b = nbr_owner[s], nbr_index[s]
         xa, ya = pos[a, 0], pos[a, 1]
-        ds_a = 2.0 * math.pi * radius[a] / n_p
+        r_a, r_b = radius[a], radius[b]
+        ds_a = 2.0 * math.pi * r_a / n_p
         xb, yb = pos[b, 0], pos[b, 1]
         d2 = (xb - xa) ** 2 + (yb - ya) ** 2
         d = math.sqrt(d2)
-        overlap = radius[a] + radius[b] - d
+        overlap = r_a + r_b - d
         reach = ds_a
         if candidate == CANDIDATE_DS_PLUS_OVERLAP and overlap > 0.0:
             reach += overlap
-        if d >= radius[a] + radius[b] + reach:
+        if d >= r_a + r_b + reach:
             continue
-        # only the arc of A within R_B + reach of B's centre can find partners
-        psi = half_arc(radius[a], d, radius[b] + reach)
-        if psi < 0.0:
-            continue
-        k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
-        w_lo, w_hi = partner_window(d, xa - xb, ya - yb, radius[a], radius[b], angle[b], reach, n_p)
+        # Which point pairs can overlap (the bound). With radial normals (exact for the chord
+        # normals of equi-spaced points, up to round-off) a point pair w = r_A^i - r_B^j,
+        # |w| < reach, has own measure (R_A^2 - |r_B^j - x_A|^2 + |w|^2) / (2 R_A) and B's
+        # (R_B^2 - |r_A^i - x_B|^2 + |w|^2) / (2 R_B) (law of cosines). |r_B^j - x_A| >= |d - R_B|,
+        # so the own measure is below (U_A + reach^2) / (2 R_A), U_A = R_A^2 - (d - R_B)^2
+        # (U_B likewise), and dx^ij > 0 needs
+        #   symmetric: |r_A^i - x_B|^2 < R_B^2 + R_B (U_A / R_A + reach^2 (1/R_A + 1/R_B)),
+        #              |r_B^j - x_A|^2 < R_A^2 + R_A (U_B / R_B + reach^2 (1/R_A + 1/R_B));
+        #   paper:     |r_B^j - x_A|^2 < R_A^2 + reach^2;  partner: |r_A^i - x_B|^2 < R_B^2 + reach^2.
+        # So A's arc is searched within s_a of B's centre and B's window within s_b of A's,
+        # at most the reach's R_B + reach and R_A + reach, each widened by tol, which bounds the
+        # round-off of dx and of the arcs (placed points, chord normals, the angles; generous:
+        # it only keeps a sliver more points). The points left out have dx^ij <= 0, which the
+        # loop below skips anyway, so no sum changes; overlap_bound drops the same way, per
+        # point pair, the candidates it would skip, before their chord normals.
+        inv_ra, inv_rb = 1.0 / r_a, 1.0 / r_b
+        scale = abs(xa) + abs(ya) + abs(xb) + abs(yb) + (r_a + r_b) * (8.0 + abs(angle[a]) + abs(angle[b]))
+        tol = 1e-9 * (r_a + r_b) + 64.0 * 2.220446049250313e-16 * (1.0 + reach * n_p / (2.0 * math.pi * min(r_a, r_b))) * scale
+        k_cross = reach * reach * (inv_ra + inv_rb)
+        s_a2 = (r_b + reach) ** 2
+        s_b2 = (r_a + reach) ** 2
+        if measure == MEASURE_PAPER:
+            s_b2 = min(s_b2, r_a * r_a + reach * reach)
+        elif measure == MEASURE_PARTNER:
+            s_a2 = min(s_a2, r_b * r_b + reach * reach)
+        else:
+            s_a2 = min(s_a2, r_b * r_b + r_b * ((r_a * r_a - (d - r_b) ** 2) * inv_ra + k_cross))
+            s_b2 = min(s_b2, r_a * r_a + r_a * ((r_b * r_b - (d - r_a) ** 2) * inv_rb + k_cross))
+        s_a = math.sqrt(max(s_a2, 0.0)) + tol
+        s_b = math.sqrt(max(s_b2, 0.0)) + tol
+        # The order of the sums is the order of A's points from k_lo and of B's from the window's
+        # start; both are the same for any range that holds the contributing points and is
+        # shorter than the circle (they are then taken in their order on the circle). The
+        # reach's own ranges are such a range unless A's arc spans the circle (it then runs from
+        # index 0) or B's per-point arcs can (reach >= R_B); those pairs, and coarse surfaces,
+        # keep the reach's ranges.
+        c_full = (r_a * r_a + d2 - (r_b + reach) ** 2) / (2.0 * r_a * d) if d > 0.0 else -1.0
+        if n_p >= 16 and reach < r_b and c_full > -0.8 and \
+                (r_b * r_b + d2 - (r_a + reach) ** 2) / (2.0 * r_b * d) > -0.5:
+            psi = half_arc_bound(r_a, d, s_a)
+            if psi < 0.0:
+                continue
+            phi = math.atan2(yb - ya, xb - xa)
+            k_lo, k_hi = arc_range(phi, psi, angle[a], n_p)
+            psb = half_arc_bound(r_b, d, s_b)
+            if psb < 0.0:
+                continue
+            w_lo, w_hi = arc_range(phi + math.pi, psb, angle[b], n_p)
+            if w_hi - w_lo + 3 >= n_p:
+                w_lo, w_hi = 0, -1
+            else:
+                w_lo, w_hi = w_lo - 1, w_hi + 1
+        else:
+            # only the arc of A within R_B + reach of B's centre can find partners
+            psi = half_arc(r_a, d, r_b + reach)
+            if psi < 0.0:
+                continue
+            k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
+            w_lo, w_hi = partner_window(d, xa - xb, ya - yb, r_a, r_b, angle[b], reach, n_p)
         # the points read: A's arc, B's window (the per-point arcs lie in it), and the
-        # neighbours either side for the chord normals; all of B without a window
+        # neighbours either side for the chord normals; all of B without a window, or when a
+        # point needs B's arc facing it (partners_on_arc)
         if not placed[a]:
             place_arc(pos, angle, radius, a, table_c, table_s, points, k_lo - 1, k_hi + 1)
         if not placed[b]:
@@ -215,9 +306,14 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         for k in range(k_lo, k_hi + 1):
             i = k % n_p
             rix, riy = points[a, i, 0], points[a, i, 1]
-            n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j)
+            n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
+                                     inv_rb, tol)
             if n_j < 0:
-                n_j = partners_on_arc(points, rix, riy, b, xb, yb, radius[b], angle[b], reach, buf_j)
+                if not placed[b]:  # the arc facing the point can reach past the window
+                    place_grain(pos, angle, radius, b, table_c, table_s, points)
+                    placed[b] = 1
+                n_j = partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
+                                      inv_ra, inv_rb, tol)
             if n_j == 0:
                 continue
             nix, niy = chord_normal(points, a, i, xa, ya)
