@@ -25,9 +25,9 @@ from ..contact.law import (damping_n, dashpot_power, law_of, normal_energy, norm
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
                       Sums, Surface, Walls, begin_step, log_contact, log_normalise, note_overlap, note_seam_work,
                       point_velocity)
-from .history import note_dropped, recall, share_out, store
+from .history import note_dropped_kept, recall_slot, share_out, store
 from .ledger import note_energy
-from .surface import arc_range, chord_normal, half_arc, place_arc, place_grain
+from .surface import arc_range, chord_normal, half_arc, place_arc_turned, place_grain
 from .walls import dcdem_wall_forces
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
@@ -193,6 +193,11 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     buf_al = np.empty(n_p)
     buf_vn = np.empty(n_p)
     buf_vt = np.empty(n_p)
+    # each grain's turn R (cos, sin)(angle), computed at its first arc of the step (turned[g])
+    turn = np.empty((len(radius), 2))
+    turned = np.zeros(len(radius), np.uint8)
+    # per owned grain, bit s: its old spring slot s is kept (stored again this step)
+    kept = np.zeros(rows.n_own, np.int64)
     n_touch = 0
     for s in range(len(nbr_index)):
         a, b = nbr_owner[s], nbr_index[s]
@@ -284,10 +289,16 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         # neighbours either side for the chord normals; all of B without a window, or when a
         # point needs B's arc facing it (partners_on_arc)
         if not placed[a]:
-            place_arc(pos, angle, radius, a, table_c, table_s, points, k_lo - 1, k_hi + 1)
+            if not turned[a]:
+                turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
+                turned[a] = 1
+            place_arc_turned(pos, turn[a, 0], turn[a, 1], a, table_c, table_s, points, k_lo - 1, k_hi + 1)
         if not placed[b]:
             if w_hi >= w_lo:
-                place_arc(pos, angle, radius, b, table_c, table_s, points, w_lo - 1, w_hi + 1)
+                if not turned[b]:
+                    turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
+                    turned[b] = 1
+                place_arc_turned(pos, turn[b, 0], turn[b, 1], b, table_c, table_s, points, w_lo - 1, w_hi + 1)
             else:
                 place_grain(pos, angle, radius, b, table_c, table_s, points)
                 placed[b] = 1
@@ -348,7 +359,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 continue
             # one tangential spring per (A, i, B), driven by the weighted slip of point i
             vt_i = vt_sum / al_sum
-            xi_old = recall(old, a, gid[b], i)
+            slot = recall_slot(old, a, gid[b], i)
+            xi_old = old.xi[a, slot] if slot >= 0 else 0.0
             xi = xi_old + vt_i * dt_hist
             fn_i = 0.0
             ft_i = 0.0
@@ -377,6 +389,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 sum_r += loss
             if not store(new, a, gid[b], i, xi, al_sum):
                 stats[ST_OVERFLOW] += 1
+            elif 0 <= slot < 64:
+                kept[a] |= np.int64(1) << slot
             fx_i = -fn_i * nix + ft_i * tix
             fy_i = -fn_i * niy + ft_i * tiy
             if log:
@@ -413,4 +427,4 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     # the energy of the point springs whose contact ended this step (history.note_dropped)
     for a in range(rows.n_own):
         if old.count[a]:
-            note_dropped(a, old, new, False, law, energy)
+            note_dropped_kept(a, old, new, kept[a], law, energy)

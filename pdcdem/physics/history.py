@@ -35,6 +35,15 @@ def recall(old, a, partner, point):
 
 
 @njit(inline="always")
+def recall_slot(old, a, partner, point):
+    """The slot of grain a's spring with (partner, point) in the old lists, -1 if none (recall)."""
+    for s in range(old.count[a]):
+        if old.partner[a, s] == partner and old.point[a, s] == point:
+            return s
+    return -1
+
+
+@njit(inline="always")
 def store(new, a, partner, point, xi, weight):
     """Append a slot; returns False when the grain's slots are full. weight: the spring's share
     of its contact's energy in the ledger (1 for DEM; alpha_i / sum alpha for a DCDEM point)."""
@@ -79,3 +88,22 @@ def note_dropped(a, old, new, walls, law, energy):
         if not kept:
             share = 1.0 if walls else 0.5
             exact_add(energy, EN_SPRINGS_DROPPED, share * old.weight[a, s] * tangential_energy(law, old.xi[a, s]))
+
+
+@njit(inline="always")
+def note_dropped_kept(a, old, new, kept, law, energy):
+    """note_dropped for grain a's grain-pair springs, given `kept`: bit s set when the kernel
+    stored a new slot with old slot s's (partner, point) (s < 64). A set bit proves the spring
+    kept; only the others are looked for in the new list, so a grain whose springs all
+    continue costs one pass over its old slots instead of old x new comparisons."""
+    for s in range(old.count[a]):
+        partner, point = old.partner[a, s], old.point[a, s]
+        if partner < 0 or (s < 64 and (kept >> s) & 1):
+            continue
+        found = False
+        for r in range(new.count[a]):
+            if new.partner[a, r] == partner and new.point[a, r] == point:
+                found = True
+                break
+        if not found:
+            exact_add(energy, EN_SPRINGS_DROPPED, 0.5 * old.weight[a, s] * tangential_energy(law, old.xi[a, s]))

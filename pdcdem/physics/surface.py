@@ -34,11 +34,16 @@ def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
     was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which share the
     memory bus. The kernels test the flags themselves: behind the test in an inlined helper,
     numba kept reference counting of the arrays on every call (8% of the pair kernel)."""
+    place_arc_turned(pos, radius[a] * math.cos(angle[a]), radius[a] * math.sin(angle[a]), a, ck, sk, points, lo, hi)
+
+
+@njit(inline="always")
+def place_arc_turned(pos, c, s, a, ck, sk, points, lo, hi):
+    """place_arc with the grain's turn (c, s) = R_a (cos, sin)(angle_a) given (the pair kernel
+    computes it once per grain and step, not once per arc)."""
     n_p = points.shape[1]
     count = min(hi - lo + 1, n_p)
     lo = lo % n_p
-    c = radius[a] * math.cos(angle[a])
-    s = radius[a] * math.sin(angle[a])
     x, y = pos[a, 0], pos[a, 1]
     for k in range(lo, min(lo + count, n_p)):  # then the part past index Np - 1, from 0
         points[a, k, 0] = x + (c * ck[k] - s * sk[k])
