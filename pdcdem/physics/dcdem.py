@@ -198,17 +198,23 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     turned = np.zeros(len(radius), np.uint8)
     # per owned grain, bit s: its old spring slot s is kept (stored again this step)
     kept = np.zeros(rows.n_own, np.int64)
+    # Most listed pairs are near but apart. Points on circles a gap g apart have
+    # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain whose
+    # normal measures dx), so no point of a pair with g >= ds_A^2 / min(R_A, R_B) touches: skip
+    # it before the square root and the placing of points (margin 2 over round-off; "not
+    # beyond", so that a NaN pair is kept). The gap tested is that bound's largest over the
+    # rows, (2 pi / Np)^2 R_max^2 / R_min (the same for equal grains): one test per entry
+    # without a division, and any larger gap only keeps more pairs for the exact tests below.
+    r_min, r_max = np.inf, 0.0
+    for g in range(len(radius)):
+        r_min = min(r_min, radius[g])
+        r_max = max(r_max, radius[g])
+    gap = (2.0 * math.pi / n_p) ** 2 * r_max * r_max / r_min if len(radius) else 0.0
     n_touch = 0
     for s in range(len(nbr_index)):
         a, b = nbr_owner[s], nbr_index[s]
-        ds_a = 2.0 * math.pi * radius[a] / n_p
         d2 = (pos[b, 0] - pos[a, 0]) ** 2 + (pos[b, 1] - pos[a, 1]) ** 2
-        # Most listed pairs are near but apart. Points on circles a gap g apart have
-        # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain
-        # whose normal measures dx), so no point of a pair with g >= ds^2 / R_min touches:
-        # skip it before the square root and the placing of points (margin 2 over round-off;
-        # "not beyond", so that a NaN pair is kept).
-        gap_max = radius[a] + radius[b] + ds_a * ds_a / min(radius[a], radius[b])
+        gap_max = radius[a] + radius[b] + gap
         touching[n_touch] = s
         n_touch += not (d2 >= gap_max * gap_max)
     for c in range(n_touch):
