@@ -32,9 +32,10 @@ from pdcdem.physics import history
 from pdcdem.contact.law import law_array
 from pdcdem.physics.bundles import (LOG_WIDTH, ST_CONTACTS, ST_LOST_CENTRE, STATS_SIZE, History, Lists, Rows, Sums,
                                     Surface)
-from pdcdem.physics.dcdem import dcdem_forces, partner_window, partners_in_window, partners_on_arc
+from pdcdem.physics.dcdem import (dcdem_forces, half_arc, partner_window, partners_in_window, partners_on_arc,
+                                  point_overlap, search_ranges)
 from pdcdem.physics.ledger import accumulator
-from pdcdem.physics.surface import place_surface_points, point_table
+from pdcdem.physics.surface import arc_range, chord_normal, place_surface_points, point_table
 from pdcdem.simulation import Simulation
 
 PAPER, PARTNER, SYMMETRIC = 0, 1, 2  # dcdem.MEASURE_*, the order of forces.MEASURES
@@ -410,7 +411,9 @@ def test_partner_window_against_brute_force():
             rix, riy = points[0, i]
             dist2 = (rix - points[1, :, 0]) ** 2 + (riy - points[1, :, 1]) ** 2
             brute = np.flatnonzero(dist2 < reach * reach)
-            m = partners_in_window(points, rix, riy, 1, lo, hi, reach, out)
+            # tol = inf: the overlap bound keeps every candidate (it is tested below)
+            m = partners_in_window(points, rix, riy, 1, lo, hi, reach, out, SYMMETRIC, pos[0, 0], pos[0, 1],
+                                   1 / r[0], pos[1, 0], pos[1, 1], 1 / r[1], np.inf)
             if m >= 0:
                 expected = sorted(brute, key=lambda j: (j - lo) % n_p)
                 assert out[:m].tolist() == expected, (seed, i)
@@ -421,12 +424,123 @@ def test_partner_window_against_brute_force():
                     assert (expected[0] - lo) % n_p >= 2 and (hi - lo) - (expected[-1] - lo) % n_p >= 2, (seed, i)
             else:
                 declined += 1
-                m = partners_on_arc(points, rix, riy, 1, pos[1, 0], pos[1, 1], r[1], angle[1], reach, out)
+                m = partners_on_arc(points, rix, riy, 1, pos[1, 0], pos[1, 1], r[1], angle[1], reach, out, SYMMETRIC,
+                                    pos[0, 0], pos[0, 1], 1 / r[0], 1 / r[1], np.inf)
                 assert sorted(out[:m].tolist()) == brute.tolist(), (seed, i)
                 # the arc's partners are consecutive points of B
                 assert m == 0 or all((out[k + 1] - out[k]) % n_p == 1 for k in range(m - 1))
     # both paths were exercised on many points
     assert windows > 150 and found > 1000 and declined > 1000
+
+
+def kernel_point_pairs(pos, r, angle, points, n_p, reach, measure):
+    """The point pairs (i, j) with dx > 0 the kernel evaluates for A = 0, B = 1, in its order:
+    its search ranges (search_ranges), the window or per-point arc search with the overlap
+    bound, then the overlap itself."""
+    out = np.empty(n_p, np.int64)
+    d = float(np.hypot(*(pos[1] - pos[0])))
+    found, k_lo, k_hi, w_lo, w_hi, tol = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0], r[1],
+                                                       angle[0], angle[1], d, reach, measure, n_p)
+    pairs = []
+    if not found:
+        return pairs
+    for k in range(k_lo, k_hi + 1):
+        i = k % n_p
+        rix, riy = points[0, i]
+        args = (measure, pos[0, 0], pos[0, 1], 1 / r[0])
+        m = partners_in_window(points, rix, riy, 1, w_lo, w_hi, reach, out, *args, pos[1, 0], pos[1, 1], 1 / r[1], tol)
+        if m < 0:
+            m = partners_on_arc(points, rix, riy, 1, pos[1, 0], pos[1, 1], r[1], angle[1], reach, out, *args, 1 / r[1],
+                                tol)
+        pairs += [(i, int(j)) for j in out[:m] if overlap_of(points, pos, i, int(j), measure) > 0.0]
+    return pairs
+
+
+def overlap_of(points, pos, i, j, measure):
+    nix, niy = chord_normal(points, 0, i, pos[0, 0], pos[0, 1])
+    njx, njy = chord_normal(points, 1, j, pos[1, 0], pos[1, 1])
+    return point_overlap(measure, points[0, i, 0], points[0, i, 1], nix, niy, points[1, j, 0], points[1, j, 1], njx, njy)
+
+
+@pytest.mark.parametrize("measure", [PAPER, PARTNER, SYMMETRIC])
+def test_search_bound_keeps_every_overlapping_point_pair_in_order(measure):
+    """The kernel narrows A's arc and B's window to where a point pair can overlap and drops
+    candidates whose overlap bound is not positive (dcdem.search_ranges, overlap_bound). On
+    random pairs (radii 0.3..2, Np 7..400, overlaps up to 0.2 R_min and gaps up to 1.5 ds,
+    both candidate radii, grains up to 10 m from the origin, angles up to 1e3 rad) it must
+    evaluate exactly the point pairs within the reach with dx > 0 that every point of A
+    against every point of B gives, each point i's partners in the order of the reach's own
+    window and the points i in the order of the reach's own arc (so every sum adds up in the
+    order it did without the bound: the same bits); and it must search fewer points."""
+    searched = plain = overlapping = 0
+    for seed in range(250):
+        rng = np.random.default_rng(7000 + 31 * measure + seed)
+        n_p = int(rng.choice([7, 12, 16, 30, 90, 300, int(rng.integers(7, 401))]))
+        r = rng.uniform(0.3, 2.0, 2)
+        ds = 2 * np.pi * r[0] / n_p
+        overlap = rng.uniform(-1.5 * ds, 0.2 * r.min()) if seed % 4 else rng.uniform(0.0, 0.2 * r.min())
+        candidate = DS_PLUS_OVERLAP if seed % 2 else DS
+        reach = ds + (overlap if candidate == DS_PLUS_OVERLAP and overlap > 0 else 0.0)
+        d = r.sum() - overlap
+        phi = rng.uniform(-np.pi, np.pi)
+        x0 = rng.uniform(-10, 10, 2)
+        pos = np.array([x0, x0 + d * np.array([np.cos(phi), np.sin(phi)])])
+        angle = rng.uniform(-1e3, 1e3, 2) if seed % 3 == 0 else rng.uniform(-np.pi, np.pi, 2)
+        points = np.zeros((2, n_p, 2))
+        place_surface_points(pos, angle, r, 2, points)
+        d = float(np.hypot(*(pos[1] - pos[0])))
+        brute = [(i, j) for i in range(n_p) for j in range(n_p)
+                 if np.sum((points[0, i] - points[1, j]) ** 2) < reach * reach and overlap_of(points, pos, i, j, measure) > 0]
+        got = kernel_point_pairs(pos, r, angle, points, n_p, reach, measure)
+        assert sorted(got) == sorted(brute), (seed, n_p, overlap / r.min())
+        if brute:
+            # the order without the bound: A's points from the reach's arc start, B's from its window's
+            psi = half_arc(r[0], d, r[1] + reach)
+            k_lo, _ = arc_range(math.atan2(pos[1, 1] - pos[0, 1], pos[1, 0] - pos[0, 0]), psi, angle[0], n_p)
+            w_lo, w_hi = partner_window(d, *(pos[0] - pos[1]), r[0], r[1], angle[1], reach, n_p)
+            start = w_lo if w_hi >= w_lo else 0
+            assert got == sorted(brute, key=lambda p: ((p[0] - k_lo) % n_p, (p[1] - start) % n_p)), seed
+            overlapping += 1
+            found, k0, k1, v0, v1, _ = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0], r[1], angle[0],
+                                                      angle[1], d, reach, measure, n_p)
+            searched += (k1 - k0 + 1) * max(v1 - v0 + 1, 1)
+            plain += (2 * psi / (2 * np.pi / n_p) + 1) * max(w_hi - w_lo + 1, 1)
+    assert overlapping > 120
+    assert searched < plain  # the bound narrows the search
+
+
+@pytest.mark.parametrize("candidate", [DS, DS_PLUS_OVERLAP])
+@pytest.mark.parametrize("measure", [PAPER, PARTNER, SYMMETRIC])
+def test_deep_unequal_pairs_match_the_brute_force(measure, candidate):
+    """The whole kernel on random unequal pairs overlapping by up to 0.2 R_min, every measure
+    and candidate radius: force, moment, the points in contact and their springs as the
+    brute force (every point of A against every point of B) gives them."""
+    rng = np.random.default_rng(50 + 3 * measure + candidate)
+    law = law_of(e_n=0.5)
+    checked = 0
+    for case in range(8):
+        n_p = int(rng.choice([16, 30, 90, 300]))
+        r = rng.uniform(0.5, 2.0, 2)
+        d = r.sum() - rng.uniform(0.01, 0.2) * r.min()
+        phi = rng.uniform(-np.pi, np.pi)
+        pos = np.array([[1.5, -3.0], [1.5 + d * np.cos(phi), -3.0 + d * np.sin(phi)]])
+        angle = rng.uniform(-np.pi, np.pi, 2)
+        vel, spin, mass = rng.normal(0, 0.1, (2, 2)), rng.normal(0, 1.0, 2), (2.0, 3.0)
+        sums, new = run_pair(pos, r, n_p, angle=angle, vel=vel, spin=spin, mass=mass, law=law, measure=measure,
+                             candidate=candidate, slots=n_p)
+        for a, b in ((0, 1), (1, 0)):
+            f, mo, points = brute_pair(a, b, pos, r, angle, vel, spin, mass, n_p, law, measure=measure,
+                                       candidate=candidate)
+            if not points:
+                assert sums.contact_points[a] == 0 and not sums.force[a].any()
+                continue
+            scale = np.linalg.norm(f)
+            assert sums.force[a] == pytest.approx(f, rel=1e-9, abs=1e-9 * scale)
+            assert sums.torque[a] == pytest.approx(mo, abs=1e-9 * scale * r[a])
+            assert sorted(slots_of(new, a)) == sorted(points)
+            assert sums.contact_points[a] == len(points)
+            checked += 1
+    assert checked >= 12
 
 
 # ---------------------------------------------------------------- 4. variants

@@ -49,6 +49,7 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
 # of B facing point i that the candidate search used: that arc then decides (partners_on_arc),
 # so the window search gives the search's partners, in its order, to the last bit.
 EDGE = 1.0 - 1e-3
+EPS = 2.220446049250313e-16  # the double's unit round-off times 2 (machine epsilon)
 
 
 @njit(inline="always")
@@ -145,6 +146,74 @@ def half_arc_bound(r_self, dist, r_reach):
     return math.acos(max(c, -1.0)) * (1.0 + 1e-12) + 1e-12
 
 
+@njit(inline="always")
+def search_ranges(xa, ya, xb, yb, r_a, r_b, angle_a, angle_b, d, reach, measure, n_p):
+    """(found, k_lo, k_hi, w_lo, w_hi, tol) of a pair whose centres are d apart: the arc of A
+    to search [k_lo, k_hi] (mod Np), B's window [w_lo, w_hi] (empty: the per-point arcs
+    decide, partners_on_arc) and the round-off tolerance of overlap_bound; found is False when
+    no point pair of the two can overlap."""
+    # Which point pairs can overlap (the bound). With radial normals (exact for the chord
+    # normals of equi-spaced points, up to round-off) a point pair w = r_A^i - r_B^j,
+    # |w| < reach, has own measure (R_A^2 - |r_B^j - x_A|^2 + |w|^2) / (2 R_A) and B's
+    # (R_B^2 - |r_A^i - x_B|^2 + |w|^2) / (2 R_B) (law of cosines). |r_B^j - x_A| >= |d - R_B|,
+    # so the own measure is below (U_A + reach^2) / (2 R_A), U_A = R_A^2 - (d - R_B)^2
+    # (U_B likewise), and dx^ij > 0 needs
+    #   symmetric: |r_A^i - x_B|^2 < R_B^2 + R_B (U_A / R_A + reach^2 (1/R_A + 1/R_B)),
+    #              |r_B^j - x_A|^2 < R_A^2 + R_A (U_B / R_B + reach^2 (1/R_A + 1/R_B));
+    #   paper:     |r_B^j - x_A|^2 < R_A^2 + reach^2;  partner: |r_A^i - x_B|^2 < R_B^2 + reach^2.
+    # So A's arc is searched within s_a of B's centre and B's window within s_b of A's,
+    # at most the reach's R_B + reach and R_A + reach, each widened by tol, which bounds the
+    # round-off of dx and of the arcs (placed points, chord normals, the angles; generous:
+    # it only keeps a sliver more points). The points left out have dx^ij <= 0, which the
+    # loop below skips anyway, so no sum changes; overlap_bound drops the same way, per
+    # point pair, the candidates it would skip, before their chord normals.
+    inv_ra, inv_rb = 1.0 / r_a, 1.0 / r_b
+    scale = abs(xa) + abs(ya) + abs(xb) + abs(yb) + (r_a + r_b) * (8.0 + abs(angle_a) + abs(angle_b))
+    tol = 1e-9 * (r_a + r_b) + 64.0 * EPS * (1.0 + reach * n_p / (2.0 * math.pi * min(r_a, r_b))) * scale
+    k_cross = reach * reach * (inv_ra + inv_rb)
+    s_a2 = (r_b + reach) ** 2
+    s_b2 = (r_a + reach) ** 2
+    if measure == MEASURE_PAPER:
+        s_b2 = min(s_b2, r_a * r_a + reach * reach)
+    elif measure == MEASURE_PARTNER:
+        s_a2 = min(s_a2, r_b * r_b + reach * reach)
+    else:
+        s_a2 = min(s_a2, r_b * r_b + r_b * ((r_a * r_a - (d - r_b) ** 2) * inv_ra + k_cross))
+        s_b2 = min(s_b2, r_a * r_a + r_a * ((r_b * r_b - (d - r_a) ** 2) * inv_rb + k_cross))
+    s_a = math.sqrt(max(s_a2, 0.0)) + tol
+    s_b = math.sqrt(max(s_b2, 0.0)) + tol
+    # The order of the sums is the order of A's points from k_lo and of B's from the window's
+    # start; both are the same for any range that holds the contributing points and is
+    # shorter than the circle (they are then taken in their order on the circle). The
+    # reach's own ranges are such a range unless A's arc spans the circle (it then runs from
+    # index 0) or B's per-point arcs can (reach >= R_B); those pairs, and coarse surfaces,
+    # keep the reach's ranges.
+    c_full = (r_a * r_a + d * d - (r_b + reach) ** 2) / (2.0 * r_a * d) if d > 0.0 else -1.0
+    if n_p >= 16 and reach < r_b and c_full > -0.8 and \
+            (r_b * r_b + d * d - (r_a + reach) ** 2) / (2.0 * r_b * d) > -0.5:
+        psi = half_arc_bound(r_a, d, s_a)
+        if psi < 0.0:
+            return False, 0, -1, 0, -1, 0.0
+        phi = math.atan2(yb - ya, xb - xa)
+        k_lo, k_hi = arc_range(phi, psi, angle_a, n_p)
+        psb = half_arc_bound(r_b, d, s_b)
+        if psb < 0.0:
+            return False, 0, -1, 0, -1, 0.0
+        w_lo, w_hi = arc_range(phi + math.pi, psb, angle_b, n_p)
+        if w_hi - w_lo + 3 >= n_p:
+            w_lo, w_hi = 0, -1
+        else:
+            w_lo, w_hi = w_lo - 1, w_hi + 1
+    else:
+        # only the arc of A within R_B + reach of B's centre can find partners
+        psi = half_arc(r_a, d, r_b + reach)
+        if psi < 0.0:
+            return False, 0, -1, 0, -1, 0.0
+        k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle_a, n_p)
+        w_lo, w_hi = partner_window(d, xa - xb, ya - yb, r_a, r_b, angle_b, reach, n_p)
+    return True, k_lo, k_hi, w_lo, w_hi, tol
+
+
 @njit(cache=True)
 def dcdem_forces(rows, surface, lists, law, old, new, dt, sums):
     """The DCDEM step's forces, every bundle as a plain tuple (bundles.py)."""
@@ -232,65 +301,11 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             reach += overlap
         if d >= r_a + r_b + reach:
             continue
-        # Which point pairs can overlap (the bound). With radial normals (exact for the chord
-        # normals of equi-spaced points, up to round-off) a point pair w = r_A^i - r_B^j,
-        # |w| < reach, has own measure (R_A^2 - |r_B^j - x_A|^2 + |w|^2) / (2 R_A) and B's
-        # (R_B^2 - |r_A^i - x_B|^2 + |w|^2) / (2 R_B) (law of cosines). |r_B^j - x_A| >= |d - R_B|,
-        # so the own measure is below (U_A + reach^2) / (2 R_A), U_A = R_A^2 - (d - R_B)^2
-        # (U_B likewise), and dx^ij > 0 needs
-        #   symmetric: |r_A^i - x_B|^2 < R_B^2 + R_B (U_A / R_A + reach^2 (1/R_A + 1/R_B)),
-        #              |r_B^j - x_A|^2 < R_A^2 + R_A (U_B / R_B + reach^2 (1/R_A + 1/R_B));
-        #   paper:     |r_B^j - x_A|^2 < R_A^2 + reach^2;  partner: |r_A^i - x_B|^2 < R_B^2 + reach^2.
-        # So A's arc is searched within s_a of B's centre and B's window within s_b of A's,
-        # at most the reach's R_B + reach and R_A + reach, each widened by tol, which bounds the
-        # round-off of dx and of the arcs (placed points, chord normals, the angles; generous:
-        # it only keeps a sliver more points). The points left out have dx^ij <= 0, which the
-        # loop below skips anyway, so no sum changes; overlap_bound drops the same way, per
-        # point pair, the candidates it would skip, before their chord normals.
+        found, k_lo, k_hi, w_lo, w_hi, tol = search_ranges(xa, ya, xb, yb, r_a, r_b, angle[a], angle[b], d, reach,
+                                                           measure, n_p)
+        if not found:
+            continue
         inv_ra, inv_rb = 1.0 / r_a, 1.0 / r_b
-        scale = abs(xa) + abs(ya) + abs(xb) + abs(yb) + (r_a + r_b) * (8.0 + abs(angle[a]) + abs(angle[b]))
-        tol = 1e-9 * (r_a + r_b) + 64.0 * 2.220446049250313e-16 * (1.0 + reach * n_p / (2.0 * math.pi * min(r_a, r_b))) * scale
-        k_cross = reach * reach * (inv_ra + inv_rb)
-        s_a2 = (r_b + reach) ** 2
-        s_b2 = (r_a + reach) ** 2
-        if measure == MEASURE_PAPER:
-            s_b2 = min(s_b2, r_a * r_a + reach * reach)
-        elif measure == MEASURE_PARTNER:
-            s_a2 = min(s_a2, r_b * r_b + reach * reach)
-        else:
-            s_a2 = min(s_a2, r_b * r_b + r_b * ((r_a * r_a - (d - r_b) ** 2) * inv_ra + k_cross))
-            s_b2 = min(s_b2, r_a * r_a + r_a * ((r_b * r_b - (d - r_a) ** 2) * inv_rb + k_cross))
-        s_a = math.sqrt(max(s_a2, 0.0)) + tol
-        s_b = math.sqrt(max(s_b2, 0.0)) + tol
-        # The order of the sums is the order of A's points from k_lo and of B's from the window's
-        # start; both are the same for any range that holds the contributing points and is
-        # shorter than the circle (they are then taken in their order on the circle). The
-        # reach's own ranges are such a range unless A's arc spans the circle (it then runs from
-        # index 0) or B's per-point arcs can (reach >= R_B); those pairs, and coarse surfaces,
-        # keep the reach's ranges.
-        c_full = (r_a * r_a + d2 - (r_b + reach) ** 2) / (2.0 * r_a * d) if d > 0.0 else -1.0
-        if n_p >= 16 and reach < r_b and c_full > -0.8 and \
-                (r_b * r_b + d2 - (r_a + reach) ** 2) / (2.0 * r_b * d) > -0.5:
-            psi = half_arc_bound(r_a, d, s_a)
-            if psi < 0.0:
-                continue
-            phi = math.atan2(yb - ya, xb - xa)
-            k_lo, k_hi = arc_range(phi, psi, angle[a], n_p)
-            psb = half_arc_bound(r_b, d, s_b)
-            if psb < 0.0:
-                continue
-            w_lo, w_hi = arc_range(phi + math.pi, psb, angle[b], n_p)
-            if w_hi - w_lo + 3 >= n_p:
-                w_lo, w_hi = 0, -1
-            else:
-                w_lo, w_hi = w_lo - 1, w_hi + 1
-        else:
-            # only the arc of A within R_B + reach of B's centre can find partners
-            psi = half_arc(r_a, d, r_b + reach)
-            if psi < 0.0:
-                continue
-            k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle[a], n_p)
-            w_lo, w_hi = partner_window(d, xa - xb, ya - yb, r_a, r_b, angle[b], reach, n_p)
         # the points read: A's arc, B's window (the per-point arcs lie in it), and the
         # neighbours either side for the chord normals; all of B without a window, or when a
         # point needs B's arc facing it (partners_on_arc)
