@@ -1151,13 +1151,15 @@ def dcdem_costs(run: dict, f: _Find) -> list[str]:
         out += ["", "Fit: " + "; ".join(fits) + "."]
     out += ["", f"Where the rest goes: the floor share is what the point pairs would cost at {floor:.0f} ns each; the "
             "rest is per contacting pair and per point: the pre-filter over every listed pair (a distance test), "
-            "for a pair that may touch a square root, an atan2 and an acos for A's arc and B's window, placing the "
-            "surface points of both arcs (two products per point), per point of A its chord normal, the search of "
-            "B's window (a distance per point of it, more than the partners found), the recall of its spring (a "
+            "for a pair that may touch a square root and an atan2 for the bounds of A's arc and B's window (only "
+            "where a point pair can overlap: docs/model.md, section 12), placing the surface points of both arcs "
+            "(two products per point), the search of B's window for each point of A (a distance per point of it, "
+            "and for a partner within the candidate radius a bound on its overlap, so that chord normals are "
+            "computed for the point pairs evaluated, not for all those found), the recall of its spring (a "
             "linear scan of the grain's springs: `recall slot reads` per step) and its store, and per pair the "
-            "weighted sums, the springs' share-out and the energy terms. The point-pair loop itself (the floor) "
-            "is a minor part wherever the floor share is small: DCDEM's cost is then per pair and per point, not "
-            "per point pair."]
+            "weighted sums, the springs' share-out and the energy terms. The point-pair loop itself (the floor, "
+            "with a `pow` per pair) is a minor part wherever the floor share is small: DCDEM's cost is then per "
+            "pair and per point, not per point pair."]
     return out
 
 
