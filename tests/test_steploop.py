@@ -67,6 +67,15 @@ CASES = {
     "dcdem walls": ("shear_cell", dict(dcdem__points=30, time__t_end=0.02)),
     "dcdem walls euler": ("shear_cell", dict(dcdem__points=30, time__t_end=10.0,
                                              time__integrator="semi_implicit_euler")),
+    # fast shear: lists built by the sheared rebuild test, dX wrapping past L_x, grains folded
+    # through the seam, all within the run
+    "dem le": ("lees_edwards_shear", dict(scene__method="dem", domain__shear_rate=20.0)),
+    "dem le euler": ("lees_edwards_shear", dict(scene__method="dem", domain__shear_rate=-20.0,
+                                                time__integrator="semi_implicit_euler")),
+    "dcdem le": ("lees_edwards_shear", dict(dcdem__points=30, domain__shear_rate=20.0,
+                                            dcdem__candidate_radius="ds_plus_overlap")),
+    "dcdem le euler": ("lees_edwards_shear", dict(dcdem__points=30, domain__shear_rate=20.0,
+                                                  time__integrator="semi_implicit_euler")),
 }
 
 
@@ -74,11 +83,15 @@ CASES = {
 def test_loop_gives_the_step_paths_bits(case):
     name, keys = CASES[case]
     scene = load(name, **SMALL, **keys)
-    steps = 150 if scene.is_dcdem else 300
+    steps = 150 if scene.is_dcdem and scene["domain.y_boundary"] != "lees_edwards" else 300
     a, b = run_both(scene, steps, lambda: Positions(37))
     assert a.loop.steps == 0 and b.loop.why_not is None
     assert b.loop.steps > steps // 2  # most steps went through the loop
     assert b.rebuilds > 1  # and it stopped for list builds
+    if scene["domain.y_boundary"] == "lees_edwards":
+        folds = [s.strips.counters["le_folds"] for s in (a, b)]
+        assert folds[0] == folds[1] > 0 and np.array_equal(a.strips.seam_energy, b.strips.seam_energy)
+        assert abs(scene["domain.shear_rate"]) * b.box.length_y * b.t > b.box.length_x  # dX wrapped
     assert_same(a, b)
     pa, pb = (s.recorders[1].seen for s in (a, b))
     assert [k for k, _, _ in pa] == [k for k, _, _ in pb] == list(range(37, steps + 1, 37))
@@ -148,7 +161,7 @@ def test_step_path_cases():
                     domain__wall_roughness_spacing=None, output__progress=False, output__profiles=False)
     assert "wall" in pdcdem.Simulation(pressure, COMM).loop.why_not
     le = pdcdem.Simulation(load("lees_edwards_shear", **SMALL, scene__method="dem"), COMM)
-    assert "Lees-Edwards" in le.loop.why_not
+    assert le.loop.why_not is None  # Lees-Edwards runs in the loop, its rebuild test in sheared coordinates
     sim = pdcdem.Simulation(load("shear_cell", **SMALL, scene__method="dem"), COMM)
     sim.add_recorder(Positions(1))
     sim.run(20)

@@ -65,9 +65,6 @@ class StepLoop:
             return "a pressure-controlled wall or rough walls: operations/walls.py moves the wall every step"
         if sim.fault is not None:
             return "a test fault: it acts between the drift and the forces"
-        if sim.strips.ring:
-            return ("Lees-Edwards: its rebuild test in sheared coordinates and the seam's shift "
-                    "(operations/neighbours.py, parallel/strips.py) are not in the loop's kernel yet")
         return None
 
     def budget(self, limit: int) -> int:
@@ -163,7 +160,8 @@ class StepLoop:
         plan = (float(sim.dt), int(step0), bool(resume), bool(verlet), float(nb.skin), ring, float(box.le_velocity),
                 float(nb.t_build), float(box.le_shift(nb.t_build)) if ring else 0.0, float(box.length_y),
                 f.gravity is not None, float(gravity[0]), float(gravity[1]), float(sim.stop_signal),
-                float(guard.overlap_limit), bool(guard.warned_lost_centre))
+                float(guard.overlap_limit), bool(guard.warned_lost_centre), float(box.shear_rate), float(sim.reach),
+                float(nb.x_margin))
         motion, images, surface = self._fixed(sim)
         next_row = np.array([ledger.next_row], np.int64)
         stride, first = int(ledger.stride), int(ledger.planned_last)

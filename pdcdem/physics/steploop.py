@@ -28,15 +28,17 @@ from .dem import dem_forces
 from .guard import guard_pass
 from .integrate import kick_correct, kick_drift, predict
 from .ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, body_force, fold, kinetic_energy, read_back
+from .neighbours import sheared_displacement
 from ..parallel.rows import copy_images, pack_state, unpack_state
 
 # scalars of the loop: dt, the step before the first (resume: whose drift and list build are
 # done, the loop starting at its forces), the integrator, the rebuild test
 # (skin, Lees-Edwards ring, jump velocity gamma_dot L_y, time of the last build), the seam
 # images (dX at the build, L_y), the body force, the guard's inputs (this rank's stop
-# request, guards.max_overlap_fraction, the lost-centre warning given)
+# request, guards.max_overlap_fraction, the lost-centre warning given), and the rebuild test
+# in sheared coordinates (gamma_dot, the reach, the periodic x images' margin beyond it)
 Plan = namedtuple("Plan", "dt step0 resume verlet skin ring le_velocity t_build shift_build length_y gravity g_x "
-                  "g_y stop limit warned")
+                  "g_y stop limit warned shear_rate reach x_margin")
 # the owned grains' state the integrator moves, and the kicks' h/m and h/J (kick_factors)
 Motion = namedtuple("Motion", "n_own pos vel angle spin pos_ref mass inertia gid radius h_m h_j")
 # the halo rows of one rank (assembled arrays): the two Lees-Edwards links (the owned rows
@@ -59,10 +61,27 @@ TRACE_WIDTH = 12
 
 
 @njit(inline="always")
-def rebuild_due(plan, moved, s):
-    """NeighbourSchedule.rebuild_due for step s, from the displacement the last guard predicted."""
-    seam = abs(plan.le_velocity) * (s * plan.dt - plan.t_build) if plan.ring else 0.0
+def rebuild_due(plan, motion, moved, s):
+    """NeighbourSchedule.rebuild_due for step s, after its drift: from the displacement the
+    last guard predicted, or in a Lees-Edwards cell its _sheared_due."""
+    if plan.ring:
+        return sheared_due(plan, motion, s)
+    seam = 0.0  # (the step path's seam term: 0 without the ring)
     return 2.0 * moved + seam > plan.skin
+
+
+@njit(inline="always")
+def sheared_due(plan, motion, s):
+    """NeighbourSchedule._sheared_due at t = s dt, with its operations in its order. Its
+    `extra` terms are 0 in the loop's cells: no barostat, and in a box of fixed height dX
+    grows by exactly the flow's gamma_dot L_y dt_b (strips.seam_growth, the same product)."""
+    m = motion
+    dt_b = s * plan.dt - plan.t_build
+    strain = abs(plan.shear_rate * dt_b)
+    d = sheared_displacement(m.pos, m.pos_ref, m.n_own, plan.shear_rate * dt_b, 0.5 * plan.length_y)
+    near = 2.0 * d + strain * (plan.reach + plan.skin + 2.0 * d)
+    stream = d + strain * (0.5 * plan.length_y + plan.skin)
+    return near > plan.skin or stream > plan.x_margin
 
 
 @njit(inline="always")
@@ -92,17 +111,19 @@ def pick(k, a, b):
 
 
 @njit(inline="always")
-def drift(plan, motion, images, force, torque, s, build):
+def drift(plan, motion, images, force, torque, moved, s):
     """The integrator's first half (predict, or semi-implicit Euler's kick and drift) with the
-    forces of the last step, then the halo refresh at t = s dt (after the list build, in
-    Python, if one is due)."""
+    forces of the last step, the rebuild test, then the halo refresh at t = s dt (after the
+    list build, in Python, if one is due). Returns whether the build is due."""
     m = motion
     if plan.verlet:
         predict(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
     else:
         kick_drift(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
+    build = rebuild_due(plan, motion, moved, s)
     if not build:
         refresh(images, plan, s * plan.dt)
+    return build
 
 
 @njit(inline="always")
@@ -198,9 +219,7 @@ def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, tr
         (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
         old, new = pick(k, hists[0], hists[1])
         if k > 0 or not plan.resume:
-            build = rebuild_due(plan, moved, s)
-            drift(plan, motion, images, f_old, t_old, s, build)
-            if build:
+            if drift(plan, motion, images, f_old, t_old, moved, s):
                 return done, moved, alarm, taken, True
         begin_forces(out)
         dem_forces(rows, lists, law, old, new, plan.dt, sums_of(f_new, t_new, out))

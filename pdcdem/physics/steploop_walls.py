@@ -4,8 +4,8 @@ import math
 
 from numba import njit
 
-from .steploop import (Books, Images, Motion, Outputs, Plan, begin_forces, book, drift, finish, pick, rebuild_due,
-                       sums_of, take_seam)
+from .steploop import (Books, Images, Motion, Outputs, Plan, begin_forces, book, drift, finish, pick, sums_of,
+                       take_seam)
 from .walls import dem_forces_walls
 
 
@@ -18,9 +18,7 @@ def dem_walls_steps(n, moved, plan, motion, images, forces, hists, out, buf, boo
         (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
         old, new = pick(k, hists[0], hists[1])
         if k > 0 or not plan.resume:
-            build = rebuild_due(plan, moved, s)
-            drift(plan, motion, images, f_old, t_old, s, build)
-            if build:
+            if drift(plan, motion, images, f_old, t_old, moved, s):
                 return done, moved, alarm, taken, True
         begin_forces(out)
         dem_forces_walls(rows, lists, walls, law, old, new, plan.dt, sums_of(f_new, t_new, out))
