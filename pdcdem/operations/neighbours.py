@@ -173,19 +173,27 @@ class NeighbourSchedule:
         g = sim.grains
         self.build_step, self.t_build = step, step * sim.dt
         sim.strips.x_margin = self.x_margin
-        sim.plan, halo, halo_ref = sim.strips.build_halo(g, self.t_build)
+        alone = sim.strips.alone and len(g)
         t0 = time.perf_counter()
+        if alone:  # halo, assembled rows and lists in one kernel
+            sim.plan, sim.asm, lists = sim.strips.build_alone(g, self.t_build, sim.margin + self.skin,
+                                                              sim.reach + self.skin)
+        else:
+            sim.plan, halo, halo_ref = sim.strips.build_halo(g, self.t_build)
+            t0 = time.perf_counter()
+            sim.asm = Assembled.around(g, halo)
         # the rows are fixed until the next build: the kicks' h/m and h/J per grain now
         integrator = sim.integrator
         integrator.kick = kick_factors(0.5 * sim.dt if integrator.verlet else sim.dt, g.mass, g.inertia)
-        sim.asm = Assembled.around(g, halo)
         if len(sim.walls):  # the owned grains the wall kernels loop over
             from ..physics.walls import wall_candidates
             sim.wall_near = wall_candidates(g.pos_ref, g.radius, sim.walls, self.skin)
             if sim.boundary is not None:  # not the wall grains on the wall lines
                 sim.wall_near = sim.boundary.is_free(sim.wall_near, g.mass)
         sim.lists = None
-        if len(g):
+        if alone:
+            sim.lists = (*lists, np.empty(len(lists[1]), np.int64))  # pair_lists' (start, index, owner, touching)
+        elif len(g):
             ref = np.concatenate([g.pos_ref, halo_ref])
             sim.lists = pair_lists(neighbour_lists(ref, sim.asm.radius, sim.asm.gid, len(g), len(sim.asm),
                                                    sim.margin + self.skin, sim.reach + self.skin))

@@ -23,7 +23,8 @@ import numpy as np
 from mpi4py import MPI
 
 from ..physics.ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, accumulator, seam_fold_energy
-from ..state import Grains, Halo
+from ..physics.neighbours import build_alone, wrap_x_count
+from ..state import HALO, Assembled, Grains, Halo
 from .rows import (STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, strip_of, unpack_state,
                    x_images)
 
@@ -147,7 +148,11 @@ class Strips:
     def apply_box(self, g: Grains, t: float):
         """Fold grains that left the cell back in: x periodic wrap, Lees-Edwards y seam (at a
         list build; the force kernels then place the surface points from the new positions)."""
-        vx_old = g.vel[:, 0].copy() if self.ring else None
+        if not self.ring:  # x folds only, counted in one pass
+            if self.box.periodic_x:
+                self.counters["x_folds"] += wrap_x_count(g.pos, self.box.length_x)
+            return
+        vx_old = g.vel[:, 0].copy()
         up, down, wrapped = self._fold(g.pos, g.vel, t)
         for sign, mask, row in ((-1.0, up, EN_SEAM_FOLD_TOP), (1.0, down, EN_SEAM_FOLD)):
             n = int(np.count_nonzero(mask))
@@ -316,6 +321,30 @@ class Strips:
         halo = Halo(g.n_points, g.slots, len(gid), gid=gid, radius=radius, mass=mass)
         self.halo_seconds += MPI.Wtime() - t0
         return plan, halo, ref
+
+    @property
+    def alone(self) -> bool:
+        """One rank without the Lees-Edwards ring: no strip links, the halo is the x images alone."""
+        return self.size == 1 and not self.ring
+
+    def build_alone(self, g: Grains, t_build: float, margin: float, cell_min: float):
+        """On a rank `alone`: build_halo, Assembled.around and the neighbour lists (margin,
+        cell_min as neighbour_lists takes them) in one kernel (physics/neighbours.build_alone),
+        the same arrays. Returns (plan, asm, (start, index, owner))."""
+        t0 = MPI.Wtime()
+        plan = HaloPlan(t_build, box=self.box)
+        src, shift, *rows, start, index, owner = build_alone(
+            g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.pos_ref, self.box.periodic_x, self.box.length_x,
+            self.reach + self.x_margin, margin, cell_min)
+        plan.image_src, plan.image_shift = src, shift
+        plan.n_halo = len(src)
+        plan.vel_jump = np.zeros(len(src))
+        n_all = len(g) + len(src)
+        asm = Assembled(len(g), *rows, np.empty((n_all, g.n_points, 2)))
+        for f in HALO:  # the owned grains' fields become views of the assembled rows
+            setattr(g, f, getattr(asm, f)[:len(g)])
+        self.halo_seconds += MPI.Wtime() - t0
+        return plan, asm, (start, index, owner)
 
     def _seam_jumps(self, plan: "HaloPlan", n_own: int, n_received: int) -> np.ndarray:
         """The x velocity each received copy carries beyond its grain's: the Lees-Edwards

@@ -11,6 +11,8 @@ import math
 import numpy as np
 from numba import njit
 
+from ..parallel.rows import x_images
+
 
 @njit(cache=True)
 def cell_grid(pos, n, cell_min):
@@ -141,3 +143,51 @@ def spatial_order(pos, cell):
     """A permutation that puts grains in rows of cells `cell` high, by x within a row (the
     order of a sweep over the cell list), so neighbours sit close in memory."""
     return np.lexsort((pos[:, 0], np.floor(pos[:, 1] / cell)))
+
+
+@njit(cache=True)
+def build_alone(gid, pos, vel, angle, spin, radius, mass, pos_ref, periodic, length_x, image_reach, margin, cell_min):
+    """A list build of a rank with no strip links (one rank, no Lees-Edwards ring), in one call:
+    its halo is the periodic x images of its own grains (rows.x_images), the assembled rows
+    are the owned ones then the images (Assembled.around: the images' state is zero until the
+    halo refresh), and the lists are neighbour_lists of the positions at the build with their
+    entry_owners. The same arrays as the general path (strips.build_halo, Assembled.around,
+    NeighbourSchedule.build), whose dozens of numpy calls were most of a build at 357 grains.
+    Returns (image_src, image_shift, assembled gid, pos, vel, angle, spin, radius, mass,
+    start, index, owner)."""
+    n = len(gid)
+    if periodic:
+        src, shift, i_gid, i_radius, i_mass, i_ref = x_images(gid, radius, mass, pos_ref, np.empty(0, np.int64),
+                                                              np.empty(0), np.empty(0), np.empty((0, 2)), length_x,
+                                                              image_reach)
+    else:
+        src, shift, i_gid = np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64)
+        i_radius, i_mass, i_ref = np.empty(0), np.empty(0), np.empty((0, 2))
+    n_all = n + len(src)
+    a_gid = np.empty(n_all, np.int64)
+    a_radius, a_mass, a_angle, a_spin = np.empty(n_all), np.empty(n_all), np.zeros(n_all), np.zeros(n_all)
+    a_pos, a_vel, ref = np.zeros((n_all, 2)), np.zeros((n_all, 2)), np.empty((n_all, 2))
+    for a in range(n):
+        a_gid[a], a_radius[a], a_mass[a], a_angle[a], a_spin[a] = gid[a], radius[a], mass[a], angle[a], spin[a]
+        for k in range(2):
+            a_pos[a, k], a_vel[a, k], ref[a, k] = pos[a, k], vel[a, k], pos_ref[a, k]
+    for i in range(len(src)):
+        a = n + i
+        a_gid[a], a_radius[a], a_mass[a] = i_gid[i], i_radius[i], i_mass[i]
+        ref[a, 0], ref[a, 1] = i_ref[i, 0], i_ref[i, 1]
+    start, index = neighbour_lists(ref, a_radius, a_gid, n, n_all, margin, cell_min)
+    return src, shift, a_gid, a_pos, a_vel, a_angle, a_spin, a_radius, a_mass, start, index, entry_owners(start)
+
+
+@njit(cache=True)
+def wrap_x_count(pos, length):
+    """pos[:, 0] mapped into [0, L) in place as strips.wrap_x maps it (the same two
+    comparisons and one add or subtract); returns how many changed."""
+    count = 0
+    for a in range(len(pos)):
+        x = pos[a, 0]
+        y = x - length if x >= length else x
+        y = y + length if y < 0.0 else y
+        count += y != x
+        pos[a, 0] = y
+    return count
