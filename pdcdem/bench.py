@@ -250,7 +250,7 @@ def run_case(args) -> dict | None:
     else:
         sim.run(args.warm)
     segments, timers, contacts, pressure, points = [], [], [], [], []
-    builds = sim.rebuilds
+    builds, looped = sim.rebuilds, sim.loop.steps
     for _ in range(args.repeats):
         sim.timers = dict.fromkeys(sim.timers, 0.0)
         comm.Barrier()
@@ -271,10 +271,15 @@ def run_case(args) -> dict | None:
         pressure.append(p)
         points.append(float(sim.stats[ST_POINTS]))
     builds = sim.rebuilds - builds  # neighbour-list builds in the timed segments (and probe steps)
+    looped = sim.loop.steps > looped  # the segments ran in the compiled loop (one rank)
     pairs = None
     if sim.dcdem:  # the point pairs of the last step's forces, counted from its state
         local = count_point_pairs(sim)
         pairs = [float(x) for x in sim.strips.sum(list(local))]
+    split = None
+    if looped:
+        split = split_segment(sim, args.steps)
+        timers = [loop_split(t, split) for t in timers]
     peak = comm.allreduce(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - rss0, op=MPI.SUM)
     output = float("nan")
     if args.snapshots:
@@ -293,13 +298,41 @@ def run_case(args) -> dict | None:
            "warm": args.warm, "segments": segments, "median": segments[k], "timers": timers[k],
            "contacts_per_grain": contacts[k], "pressure": pressure[k], "init": init, "rss_per_grain": peak / n,
            "output_per_snapshot": output, "skin": sim.skin, "series": series,
-           "steps_per_build": args.repeats * (args.steps + 1) / max(builds, 1),
+           "steps_per_build": args.repeats * (args.steps + 1) / max(builds, 1), "step_path_split": split,
            "candidate_radius": s["dcdem.candidate_radius"] if s.is_dcdem else None}
     if pairs is not None:
         res.update(contact_sides=float(sim.stats[ST_CONTACTS]), points_in_contact=points[k],
                    point_pairs_found=pairs[0], point_pairs_evaluated=pairs[1], points_counted=pairs[2],
                    sides_counted=pairs[3], recall_reads=pairs[4])
     return res
+
+
+def split_segment(sim, steps: int) -> dict:
+    """The step path's timers per step over `steps` more steps of the same run
+    (compiled_loop off for them): the split of a row whose timed segments ran in the loop,
+    which times its steps as one part."""
+    why, sim.loop.why_not = sim.loop.why_not, "the bench's split segment (the step path, timed by phase)"
+    sim.timers = dict.fromkeys(sim.timers, 0.0)
+    try:
+        sim.run(steps)
+    finally:
+        sim.loop.why_not = why
+    return {k: v / steps for k, v in sim.timers.items()}
+
+
+def loop_split(timers: dict, split: dict) -> dict:
+    """The timers of a segment in the compiled loop, split: its list builds (`neighbours`,
+    `halo`) are timed in the loop itself, `contacts` is the step path's (the same force kernel,
+    timed by phase in split_segment), and `integrate` the rest of the loop's compiled steps (kick,
+    drift, halo refresh, guard, energy ledger); Python between the loop's calls stays `other`."""
+    loop = timers.get("loop", 0.0)
+    contacts = min(split.get("contacts", 0.0), loop)
+    out = {k: v for k, v in timers.items() if k != "loop"}
+    # the few steps of the segment on the step path (a recorder's) keep their integrate and
+    # guard; their contacts are in `contacts` already (the step path's per step, every step)
+    out.update(contacts=contacts, integrate=loop - contacts + timers.get("integrate", 0.0) + timers.get("guard", 0.0),
+               guard=0.0)
+    return out
 
 
 class Probe(Recorder):
@@ -1057,7 +1090,7 @@ def render(run: dict) -> str:
                     step = _step(r) * 1e3
                     t = {k: v * 1e3 for k, v in r["timers"].items()}
                     other = step - sum(t.get(k, 0.0) for k in known)
-                    name = "DEM" if method == "dem" else f"DCDEM Np={q}"
+                    name = ("DEM" if method == "dem" else f"DCDEM Np={q}") + ("*" if r.get("step_path_split") else "")
                     snap = r.get("output_per_snapshot", float("nan"))
                     rows.append(f"| {regime} | {n} | {name} | {step:.3f} | " + " | ".join(f"{t.get(k, 0.0):.3f}" for k in known)
                                 + f" | {other:.3f} | {r.get('steps_per_build', float('nan')):.1f} "
@@ -1072,7 +1105,15 @@ def render(run: dict) -> str:
             "the grains into the cell, migration, the spatial sort (every 1000 steps) and the halo build; "
             "`guard` is the per-step check (its sums are taken in the integration pass; on 2 ranks this column is "
             "its one reduction, with the wait for the other rank). "
-            "`other`: recorders (energy ledger), Python glue between the timed parts. `output per snapshot` (dilute "
+            "`other`: recorders (energy ledger), Python glue between the timed parts. "
+            "Rows marked * ran their timed segments in the compiled step loop (one rank), which times its steps as "
+            "one part: their list builds (`neighbours`, `halo`) are timed in the loop as on the step path, "
+            "`contacts` is the step path's, per step, from one more segment of the same length right after the "
+            "timed ones with the loop switched off (the same force kernel on the next steps of the same flow, with "
+            "its Python call from forces.py, a few us a step: an upper bound at small N), and `integrate` is the "
+            "rest of the loop's time (kick, drift, halo refresh, guard, energy ledger, in the loop). The rate is "
+            "the loop's own. On one rank the halo of a scene without Lees-Edwards is built in the same kernel as "
+            "the lists (`neighbours`). `output per snapshot` (dilute "
             "rows): one H5MD frame of all grains (collective write, after the timed segments). `RSS/grain`: peak "
             "resident memory growth of all ranks from building the simulation to the end of the run, over N (at "
             "small N mostly the fixed cost of the interpreter, numba and MPI; read it at the largest N)."]

@@ -63,7 +63,7 @@ class ContactForces:
         # (the first snapshot's); `log_step` the step whose contacts `log` holds
         self.log_first = bool(scene["output.contacts"])
         self.log, self.log_count, self.log_step = _NO_LOG[0], 0, None
-        self._n_recorders, self._loggers = -1, []
+        self._recorders, self._loggers = None, []
 
     def margin(self, r_max: float) -> float:
         """How far beyond contact (R_A + R_B) two grains interact: DCDEM's candidate search
@@ -150,8 +150,9 @@ class ContactForces:
         step = sim.step_count
         if (self.log_first and step == 0) or getattr(sim.boundary, "wants_contacts", False):  # (a barostat: every step)
             return True
-        if len(sim.recorders) != self._n_recorders:  # recorders are added (or removed) between steps
-            self._n_recorders = len(sim.recorders)
+        # recorders are added (or removed) between steps; a count would miss one replaced by another
+        if sim.recorders != self._recorders:
+            self._recorders = list(sim.recorders)
             self._loggers = [r for r in sim.recorders if getattr(r, "wants_contacts", False)]
         for r in self._loggers:
             if r.next_step == step or (r.trigger.at_end and step == sim.n_steps):

@@ -299,3 +299,29 @@ def test_readme_paragraph_is_replaced_between_its_markers(tmp_path):
     assert "here up to 357 grains), use one rank" in text
     (tmp_path / "other.md").write_text("no markers\n")
     assert not bench.update_readme(tmp_path / "other.md", run)
+
+
+def test_loop_split_takes_contacts_from_the_step_path_and_the_rest_from_the_loop():
+    from pdcdem.bench import loop_split
+    timers = {"loop": 10.0, "neighbours": 1.0, "halo": 0.5, "integrate": 0.2, "guard": 0.1, "contacts": 0.3}
+    assert loop_split(timers, {"contacts": 6.0, "integrate": 3.0}) == {
+        "neighbours": 1.0, "halo": 0.5, "contacts": 6.0, "integrate": 4.0 + 0.2 + 0.1, "guard": 0.0}
+    # never more contacts than the loop's whole time
+    assert loop_split(timers, {"contacts": 20.0})["contacts"] == 10.0
+    assert loop_split(timers, {"contacts": 20.0})["integrate"] == pytest.approx(0.3)
+
+
+def test_a_case_in_the_compiled_loop_reports_a_split_and_every_segments_contacts():
+    """A 1-rank row runs in the loop; its timers still split contacts from the rest, and the
+    contact-log probe after each of several segments reads the contacts."""
+    import argparse
+    from pdcdem.bench import run_case
+    sets = ["scene.method=dem", "grains.count=120", "domain.length_x=0.6", "domain.length_y=0.6",
+            "initial.fluctuation=0.3", "output.progress=false", "time.t_end=100.0"]
+    args = argparse.Namespace(scene="shear_cell", set=sets, initial=None, steps=150, warm=30, repeats=3, snapshots=0,
+                              probe_every=0)
+    res = run_case(args)
+    split, t = res["step_path_split"], res["timers"]
+    assert split is not None and split["contacts"] > 0 and split.get("loop", 0.0) == 0.0
+    assert "loop" not in t and 0 < t["contacts"] <= res["median"] / res["steps"] and t["integrate"] >= 0
+    assert res["contacts_per_grain"] > 0
