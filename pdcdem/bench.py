@@ -275,7 +275,7 @@ def run_case(args) -> dict | None:
     pairs = None
     if sim.dcdem:  # the point pairs of the last step's forces, counted from its state
         local = count_point_pairs(sim)
-        pairs = [float(x) for x in sim.strips.sum(list(local))]
+        pairs = [float(x) for x in sim.strips.sum(list(local))] + [float(sim.stats[ST_CONTACTS])]
     split = None
     if looped:
         split = split_segment(sim, args.steps)
@@ -301,7 +301,8 @@ def run_case(args) -> dict | None:
            "steps_per_build": args.repeats * (args.steps + 1) / max(builds, 1), "step_path_split": split,
            "candidate_radius": s["dcdem.candidate_radius"] if s.is_dcdem else None}
     if pairs is not None:
-        res.update(contact_sides=float(sim.stats[ST_CONTACTS]), points_in_contact=points[k],
+        # (the kernel's count of the step counted: the split segment and the snapshots run on)
+        res.update(contact_sides=pairs[5], points_in_contact=points[k],
                    point_pairs_found=pairs[0], point_pairs_evaluated=pairs[1], points_counted=pairs[2],
                    sides_counted=pairs[3], recall_reads=pairs[4])
     return res
