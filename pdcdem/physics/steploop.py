@@ -2,8 +2,9 @@
 in the same order, as the step-by-step path (operations/integrator.py, neighbours.py,
 guard.py and the energy ledger's fold), so the same bits.
 
-One step here is: the rebuild test (the last guard predicted this drift's displacement
-exactly), the kick and drift, the halo refresh of a rank that is its own neighbour (the
+One step here is: the kick and drift, the rebuild test (from the displacement the last guard
+predicted for this drift, exactly; in a Lees-Edwards cell the schedule's test in sheared
+coordinates on the drifted positions), the halo refresh of a rank that is its own neighbour (the
 Lees-Edwards images through the seam and the periodic x images), the scene's force kernel
 (the same entry points as forces.py, with the same bundles), the body force, the correcting
 kick with the guard's sums (or the guard's own pass after semi-implicit Euler), then the
