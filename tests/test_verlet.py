@@ -106,7 +106,7 @@ def sheared_lattice(nx=30, ny=30, rate=2.0, **keys):
     s = load("lees_edwards_shear", scene__method="dem", grains__radius=r, grains__count=len(pos),
              domain__length_x=nx * a, domain__length_y=ny * h, domain__shear_rate=rate, output__progress=False,
              **keys)
-    return Simulation(s, COMM, initial=InitialState(pos, vel, np.full(len(pos), r)))
+    return Simulation(s, COMM, initial=InitialState(pos, vel, np.full(len(pos), r)), compiled_loop=False)
 
 
 def test_fast_shear_keeps_its_lists_in_sheared_coordinates():
