@@ -184,6 +184,10 @@ SCHEMA: tuple[Key, ...] = (
         "C_t / C_n (default sqrt(k_t/k_n)).", _non_negative),
     Key("contact", "clip_tensile", bool, False, "-",
         "Clip the normal force at 0 so the dashpot never pulls (raises e_n above the set value)."),
+    Key("contact", "slip_reset", str, "spring", "-",
+        "What a sliding contact's spring is reset to: spring, k_t |xi| = mu |F_n| (the spring alone holds the "
+        "Coulomb limit); or force, spring plus tangential dashpot = mu |F_n| (LAMMPS's gran/hooke/history).",
+        choices=("spring", "force")),
     Key("contact", "history_slots", OPT_INT, None, "-",
         "Tangential springs kept per grain: one per touching partner (DEM) or per touching surface point and "
         "partner (DCDEM); default 16 for DEM, dcdem.points within 96-300 for DCDEM; at most 100000.",

@@ -20,7 +20,7 @@ assert HISTORY_SIZE == 1, "physics/history.py stores one float (xi) per contact 
 damping_beta = damping.beta
 # The kernels are handed the law as one float64 array (law_array; a tuple of floats costs the
 # dispatcher a lookup per field) and rebuild the bundle with law_of; both read this order.
-assert Law._fields == ("k_n", "beta_n", "ct_ratio", "clip_tensile", "k_t", "mu"), \
+assert Law._fields == ("k_n", "beta_n", "ct_ratio", "clip_tensile", "k_t", "mu", "slip_force"), \
     "a sub-model's new parameter must be added to law_of below"
 
 
@@ -32,12 +32,15 @@ def law_array(law: Law):
 @njit(inline="always")
 def law_of(a):
     """The Law bundle from law_array's array (in compiled code: free)."""
-    return Law(a[0], a[1], a[2], a[3], a[4], a[5])
+    return Law(a[0], a[1], a[2], a[3], a[4], a[5], a[6])
 
 
-def make_law(k_n, e_n, mu, k_t, ct_ratio, clip_tensile) -> Law:
+def make_law(k_n, e_n, mu, k_t, ct_ratio, clip_tensile, slip_reset: str = "spring") -> Law:
+    if slip_reset not in ("spring", "force"):
+        raise ValueError(f"contact.slip_reset {slip_reset!r}: expected 'spring' or 'force'")
     return Law(k_n=float(k_n), beta_n=damping.beta(e_n), ct_ratio=float(ct_ratio),
-               clip_tensile=1.0 if clip_tensile else 0.0, k_t=float(k_t), mu=float(mu))
+               clip_tensile=1.0 if clip_tensile else 0.0, k_t=float(k_t), mu=float(mu),
+               slip_force=1.0 if slip_reset == "force" else 0.0)
 
 
 def law_from_scene(contact) -> Law:
@@ -46,7 +49,7 @@ def law_from_scene(contact) -> Law:
     c = contact
     k_t = c.k_t if c.k_t is not None else c.k_n * 2 * (1 - c.poisson) / (2 - c.poisson)
     ct_ratio = c.damping_t_ratio if c.damping_t_ratio is not None else math.sqrt(k_t / c.k_n)
-    return make_law(c.k_n, c.e_n, c.mu, k_t, ct_ratio, c.clip_tensile)
+    return make_law(c.k_n, c.e_n, c.mu, k_t, ct_ratio, c.clip_tensile, c.slip_reset)
 
 
 @njit(inline="always")

@@ -1,11 +1,15 @@
 """Tangential sub-model "coulomb": a linear stick spring k_t xi with a dashpot, capped at
 mu |F_n| (paper eq. 2). History: the spring's stretch xi, one float per contact. On sliding
-the spring is reset to the Coulomb limit, so it does not keep growing (docs/model.md)."""
+the spring is reset so that it does not keep growing: by default to the Coulomb limit itself,
+k_t |xi| = mu |F_n|; with slip_force so that spring plus dashpot is at the limit, as LAMMPS's
+gran/hooke/history does (docs/model.md, "Tangential force")."""
 import math
 
 from numba import njit
 
-PARAMS = {"k_t": ("N/m", "tangential spring stiffness"), "mu": ("-", "Coulomb friction coefficient")}
+PARAMS = {"k_t": ("N/m", "tangential spring stiffness"), "mu": ("-", "Coulomb friction coefficient"),
+          "slip_force": ("-", "1: on sliding the spring plus the dashpot is set to the cap (LAMMPS's "
+                              "gran/hooke/history); 0: the spring alone")}
 HISTORY = 1
 
 
@@ -23,7 +27,10 @@ def force(law, c_t, fn, xi, vt):
     cap = law.mu * abs(fn)
     if abs(trial) > cap:
         if k_t > 0.0:
-            xi = math.copysign(cap / k_t, trial)
+            if law.slip_force != 0.0:
+                xi = (math.copysign(cap, trial) - c_t * vt) / k_t
+            else:
+                xi = math.copysign(cap / k_t, trial)
         return -math.copysign(cap, trial), xi
     return -trial, xi
 

@@ -99,7 +99,14 @@ def deck(*, k_n: float, k_t: float, mu: float, beta: float, ct_ratio: float, mas
         out.append(f"fix shear all deform 1 xy erate {_f(shear_rate)} remap v")
     out += ["compute z all contact/atom", "compute zbar all reduce ave c_z", "compute p all pressure NULL virial",
             "thermo_style custom step c_zbar c_p", f"thermo {max(1, sample_every or steps)}",
-            f"timestep {_f(dt)}", f"run {warm}"]
+            f"timestep {_f(dt)}"]
+    if boundary == "lees_edwards":
+        # fix deform tilts the box at the end of a step, after that step's forces: the forces of
+        # step n see the seam's images at the tilt of step n-1, gamma_dot L_y dt behind (0.03 R
+        # a step in the bench's dense pack: 1% fewer contacts). Starting the tilt one step ahead
+        # puts the images where pdcdem has them at every step's forces (docs/bench.md)
+        out += [f"variable lead equal {_f(shear_rate)}*ly*dt", "change_box all xy final ${lead} units box"]
+    out.append(f"run {warm}")
     out += [f"run {steps}" for _ in range(repeats)]
     return "\n".join(out) + "\n"
 
