@@ -24,8 +24,8 @@ with the step time split by the Simulation timers; after each segment one untime
 measures the contacts per grain and the contact pressure (contact log). Every case runs
 ROUNDS times, the rounds one after the other, and its median round is reported. LAMMPS runs
 the same grains with the same contact law, dt, cell and number of steps (pdcdem/io/lammps.py).
-Before the rounds a small dense case (1428 grains) is run by both codes for 3000 steps from the
-same warmed state to check that they agree physically (contacts per grain, pressure).
+Before the rounds a small dense case (1428 grains) is run by both codes from the same warmed
+state and from independent starts to check that they agree physically (check_agreement).
 
 The HDF5 writers have their own benchmark, `snapshot_bench()` (pdcdem/io/bench.py), also
 reachable from here.
@@ -74,7 +74,25 @@ DENSE_CANDIDATE = "ds_plus_overlap"
 # (a quarter: its step costs several DEM steps); at least MIN_DENSE_STEPS
 DENSE_WORK = {"dem": 2.4e6, "dcdem": 0.6e6}
 MIN_DENSE_STEPS = 10
-CHECK_STEPS, CHECK_EVERY, CHECK_EARLY = 6000, 10, 200
+CHECK_STEPS, CHECK_EVERY, CHECK_EARLY = 40000, 10, 100
+# the LAMMPS agreement check (check_agreement): CHECK_STARTS independent starts per friction
+# (the warmed state plus seeded velocity noise) of CHECK_STEPS steps each in both codes, the
+# first sixth of each dropped (the warmed state's transient). The unit of the error bar is one
+# start's mean: in this small frictional pack the pressure swings by a factor of two over
+# episodes of ~10^4 steps (integrated correlation time ~1500 steps), so block errors inside one
+# run of a few thousand steps were 2-3x too small (docs/bench.md, "Do the two codes agree?")
+CHECK_STARTS, CHECK_SEED = 4, 1000
+# the verdict: a difference is resolved beyond CHECK_T combined standard errors (the two-sided
+# 95% quantile of Student's t at the ~6 degrees of freedom of two 4-start means); "agree" also
+# needs the resolution CHECK_T sigma within CHECK_RESOLUTION, else the check cannot tell
+CHECK_T, CHECK_RESOLUTION = 2.45, 0.10
+# the same law in both codes (pdcdem with LAMMPS's slip reset and its half-step velocities,
+# which are semi-implicit Euler's): one trajectory, the first CHECK_EARLY steps within CHECK_SAME.
+# Not closer: the two start differently (LAMMPS half-kicks from set-up forces whose shear history
+# is not advanced, semi-implicit Euler kicks fully), dt^2 F/2m apart, and at mu = 0 nothing damps
+# that (up to 0.6% in the pressure over the first 50 steps at N = 1428, 2e-5 at mu = 0.5)
+CHECK_SAME_LAW = ("contact.slip_reset=force", "time.integrator=semi_implicit_euler")
+CHECK_SAME = 0.01
 # the floor of one DCDEM point pair (dcdem_pair_forces' inner loops): flops of the distance
 # test, the partner's chord normal (a sqrt and a division), the symmetric overlap, alpha (a
 # pow), the point velocities, the normal and tangential forces with the Coulomb cap and the
@@ -558,41 +576,86 @@ def scn_value(overrides: list[str], key: str):
     return scn.load("lees_edwards_shear", overrides)[key]
 
 
-def _block_error(values, blocks: int = 10) -> float:
-    """Standard error of the mean of a correlated series from the means of `blocks` blocks."""
-    k = len(values) // blocks
-    if k < 1:
-        return float("nan")
-    means = [statistics.mean(values[i * k:(i + 1) * k]) for i in range(blocks)]
-    return statistics.stdev(means) / math.sqrt(blocks)
+def _check_start(state: dict, folder: Path, seed: int) -> dict:
+    """The warmed state with DENSE_NOISE m/s of seeded normal noise on the velocities (seed 0: as
+    warmed): an independent start for both codes, the same grains for both."""
+    if not seed:
+        return state
+    path = folder / f"check_{state['n']}_{seed}.npz"
+    with np.load(state["path"]) as f:
+        d = dict(f)
+    d["vel"] = d["vel"] + np.random.default_rng(seed).normal(0.0, DENSE_NOISE, d["vel"].shape)
+    np.savez(path, **d)
+    return dict(state, path=path)
+
+
+def _series(rows, first: int, last: int) -> dict:
+    """step -> (step, contacts per grain, pressure) for first < step <= last; a step written twice
+    (LAMMPS's next `run` prints its set-up row again) keeps its first row, the one of the run."""
+    out = {}
+    for r in rows:
+        if first < r[0] <= last:
+            out.setdefault(int(r[0]), r)
+    return out
+
+
+def _mean_error(values: list[float]) -> tuple[float, float]:
+    """The mean of independent values and its standard error."""
+    return statistics.mean(values), statistics.stdev(values) / math.sqrt(len(values))
 
 
 def check_agreement(py: str, lmp: list[str], n: int, folder: Path, steps: int, every: int, extra=()) -> dict:
-    """Both codes from the same warmed dense state of n grains for `steps` steps, sampled every
-    `every` steps. Early (the first CHECK_EARLY steps) the two trajectories are still the same
-    flow: the mean relative difference of the contacts per grain and the pressure sample by
-    sample. Late (the second half): the means of both, with block standard errors (the
-    trajectories have decorrelated: two samples of one flow). `extra`: scene overrides for
-    both codes (e.g. contact.mu=0.0)."""
+    """Does LAMMPS's gran/hooke/history give pdcdem's dense-pack physics? Two parts, both codes
+    from the warmed dense state of n grains, sampled every `every` steps, `extra` (scene
+    overrides, e.g. contact.mu=0.0) in both:
+
+    same law   pdcdem with CHECK_SAME_LAW (LAMMPS's slip reset and integrator) against LAMMPS
+               for CHECK_EARLY steps: one trajectory, so the mean relative difference of the
+               contacts per grain and the pressure, sample by sample, must be within CHECK_SAME
+               (a test of the deck: mass, k_t, damping, dt, the sheared box).
+    statistics pdcdem as a user runs it (its default law) against LAMMPS from CHECK_STARTS
+               independent starts of `steps` steps each, the first sixth dropped: per code the
+               mean of the starts' means with its standard error (the starts are independent;
+               samples within a run are not). Also, as before, the default law's first
+               CHECK_EARLY steps sample by sample (the trajectories part by chaos and law).
+    The runs go two at a time (pdcdem and LAMMPS side by side)."""
+    from concurrent.futures import ThreadPoolExecutor
     state = prepare(py, n, folder)
-    ours = measure(py, n, "dem", None, 1, 1, state, steps=10, warm=steps, probe_every=every, extra=extra)
-    theirs = run_lammps(lmp, n, 1, 10, steps, 1, state, sample_every=every, extra=extra)
-    series = {"pdcdem": {int(r[0]): r for r in ours["series"]},
-              "lammps": {int(r[0]): r for r in theirs["series"] if 0 < r[0] <= steps}}
-    both = sorted(set(series["pdcdem"]) & set(series["lammps"]))
-    early = [k for k in both if k <= CHECK_EARLY]
-    out = {"n": n, "steps": steps, "every": every, "early_steps": CHECK_EARLY, "early_samples": len(early),
-           "mu": float(scn_value(_dense_overrides(n, "dem", None, state["dt"], extra), "contact.mu"))}
-    for q, name in ((1, "contacts_per_grain"), (2, "pressure")):
-        out[f"early_{name}"] = statistics.mean(series["lammps"][k][q] / series["pdcdem"][k][q] - 1 for k in early) \
-            if early else float("nan")
-    for code, rows in series.items():
-        late = [rows[k] for k in sorted(rows) if k > steps / 2]
-        out[code] = {"samples": len(late)}
-        for q, name in ((1, "contacts_per_grain"), (2, "pressure")):
-            vals = [r[q] for r in late]
-            out[code][name] = statistics.mean(vals)
-            out[code][name + "_error"] = _block_error(vals)
+    starts = [_check_start(state, folder, CHECK_SEED + k) for k in range(CHECK_STARTS)]
+    drop = steps // 6
+
+    def ours(start, length, law=()):
+        return measure(py, n, "dem", None, 1, 1, start, steps=10, warm=length, probe_every=every,
+                       extra=tuple(extra) + tuple(law))["series"]
+
+    def theirs(start, length):
+        return run_lammps(lmp, n, 1, 10, length, 1, start, sample_every=every, extra=extra)["series"]
+
+    with ThreadPoolExecutor(2) as pool:
+        same = [pool.submit(ours, state, CHECK_EARLY, CHECK_SAME_LAW), pool.submit(theirs, state, CHECK_EARLY)]
+        runs = [(pool.submit(ours, s, steps), pool.submit(theirs, s, steps)) for s in starts]
+        same = [_series(f.result(), 0, CHECK_EARLY) for f in same]
+        runs = [(_series(a.result(), 0, steps), _series(b.result(), 0, steps)) for a, b in runs]
+    out = {"n": n, "steps": steps, "every": every, "early_steps": CHECK_EARLY, "starts": CHECK_STARTS,
+           "dropped": drop, "mu": float(scn_value(_dense_overrides(n, "dem", None, state["dt"], extra), "contact.mu")),
+           "same_law": list(CHECK_SAME_LAW), "same_tolerance": CHECK_SAME, "t": CHECK_T,
+           "resolution_limit": CHECK_RESOLUTION}
+
+    def early(a, b):
+        both = sorted(set(a) & set(b) - {0})
+        early = [k for k in both if k <= CHECK_EARLY]
+        return len(early), [statistics.mean(b[k][q] / a[k][q] - 1 for k in early) if early else float("nan")
+                            for q in (1, 2)]
+
+    out["same_samples"], (out["same_contacts_per_grain"], out["same_pressure"]) = early(*same)
+    out["early_samples"], (out["early_contacts_per_grain"], out["early_pressure"]) = early(*runs[0])
+    for i, code in enumerate(("pdcdem", "lammps")):
+        means = {q: [statistics.mean(r[k][j] for k in r if k > drop) for r in (run[i] for run in runs)]
+                 for j, q in ((1, "contacts_per_grain"), (2, "pressure"))}
+        out[code] = {"samples": sum(1 for r in (run[i] for run in runs) for k in r if k > drop)}
+        for q, vals in means.items():
+            out[code][q], out[code][q + "_error"] = _mean_error(vals)
+            out[code][q + "_starts"] = vals
     return out
 
 
@@ -602,24 +665,94 @@ def _checks(run: dict) -> list[dict]:
     return [] if not ch else [ch] if isinstance(ch, dict) else list(ch)
 
 
-def agreement_verdict(ch: dict) -> str:
-    """One sentence on check_agreement's result: the early samples within 5%, and the late
-    means within 5% or within two combined standard errors."""
-    early_ok = abs(ch["early_contacts_per_grain"]) <= 0.05 and abs(ch["early_pressure"]) <= 0.05
-    late = []
+def agreement_late(ch: dict) -> list[tuple]:
+    """Per quantity (name, LAMMPS / pdcdem - 1, its standard error, state): state "differ" when
+    the difference is beyond CHECK_T standard errors, else "agree" when CHECK_T sigma is within
+    CHECK_RESOLUTION, else "unresolved" (the check is too short to tell)."""
+    out = []
+    t, limit = ch.get("t", CHECK_T), ch.get("resolution_limit", CHECK_RESOLUTION)
     for q in ("contacts_per_grain", "pressure"):
         a, b = ch["pdcdem"], ch["lammps"]
         diff = b[q] / a[q] - 1
-        sigma = math.hypot(a[q + "_error"], b[q + "_error"]) / a[q]
-        late.append((q.replace("_", " "), diff, sigma, abs(diff) <= 0.05 or abs(diff) <= 2 * sigma))
-    mu = f" with mu = {ch['mu']:g}" if "mu" in ch else ""
-    text = (f"LAMMPS and pdcdem {'agree' if early_ok else '**do not agree**'} on the dense pack's physics{mu} while they "
-            f"run the same trajectory ({ch['n']} grains, first {ch['early_steps']} steps: contacts per grain "
-            f"{ch['early_contacts_per_grain']:+.1%}, pressure {ch['early_pressure']:+.1%}, LAMMPS against pdcdem); "
-            "over the decorrelated second half ")
-    text += ", ".join(f"{name} {d:+.1%} (+- {s:.1%})" for name, d, s, _ in late)
-    ok = all(x[3] for x in late)
-    return text + (": within 5% or two standard errors." if ok else ": **beyond 5% and two standard errors**.")
+        # the ratio's standard error from the two means' (first order)
+        sigma = (b[q] / a[q]) * math.hypot(a[q + "_error"] / a[q], b[q + "_error"] / b[q])
+        state = "differ" if abs(diff) > t * sigma else "agree" if t * sigma <= limit else "unresolved"
+        out.append((q.replace("_", " "), diff, sigma, state))
+    return out
+
+
+def agreement_verdict(ch: dict) -> str:
+    """One paragraph on check_agreement's result, its criteria fixed in the code (CHECK_*): the
+    same law gives the same trajectory (within CHECK_SAME over CHECK_EARLY steps), and the
+    default law's means over independent starts agree, differ or are unresolved
+    (agreement_late)."""
+    mu = f"mu = {ch['mu']:g}" if "mu" in ch else "the bench's friction"
+    if "starts" not in ch:  # a run of an earlier bench: one run, block errors within it
+        late = ", ".join(f"{name} {d:+.1%}" for name, d, _, _ in agreement_late(dict(ch, t=0.0)))
+        return (f"{mu}: an earlier bench's check (one run of {ch['steps']} steps; its error bars ignored the "
+                f"correlation of the samples): LAMMPS against pdcdem over the second half {late}; not a verdict.")
+    tol = ch["same_tolerance"]
+    same_ok = abs(ch["same_contacts_per_grain"]) <= tol and abs(ch["same_pressure"]) <= tol
+    text = (f"{mu}, {ch['n']} grains: with the same law (pdcdem with {', '.join(f'`{x}`' for x in ch['same_law'])}) "
+            f"the two codes {'run' if same_ok else '**do not run**'} the same trajectory (first {ch['early_steps']} "
+            f"steps: contacts per grain {ch['same_contacts_per_grain']:+.2%}, pressure {ch['same_pressure']:+.2%}, "
+            f"tolerance {tol:.1%}). pdcdem's default law against LAMMPS, means of {ch['starts']} independent starts "
+            f"of {ch['steps']} steps: ")
+    late = agreement_late(ch)
+    text += ", ".join(f"{name} {d:+.1%} +- {s:.1%}" for name, d, s, _ in late)
+    states = {x[3] for x in late}
+    t = ch["t"]
+    if "differ" in states:
+        what = " and ".join(name for name, _, _, st in late if st == "differ")
+        return text + f": **they differ** ({what} beyond {t:g} standard errors)."
+    if "unresolved" in states:
+        worst = max(t * s for _, _, s, _ in late)
+        return text + (f": no difference resolved, but the check cannot resolve less than {worst:.0%} "
+                       f"(above its {ch['resolution_limit']:.0%} limit: **not a verdict**).")
+    worst = max(t * s for _, _, s, _ in late)
+    return text + f": **they agree** within {worst:.1%} ({t:g} standard errors)."
+
+
+def agreement_text(checks: list[dict]) -> list[str]:
+    """The page's section on the agreement checks (render): how they ran, the table, the verdicts."""
+    ch = checks[0]
+    if "starts" not in ch:  # an earlier bench's run
+        return [f"An earlier bench's check (one run of {ch['steps']} steps per friction):", ""] + \
+            [f"- {agreement_verdict(c)}" for c in checks]
+    out = [f"Both codes ran the dense pack of {ch['n']} grains (1 rank each, side by side), sampled every "
+           f"{ch['every']} steps, with the bench's friction and without. LAMMPS runs `pair gran/hooke/history` with "
+           "pdcdem's k_n, k_t, mu and dashpots, the same mass, dt and sheared box (`fix deform xy erate remap v`, "
+           "its tilt started one step ahead: fix deform tilts the box after a step's forces, so without the lead "
+           "the seam's images lag gamma_dot L_y dt, 0.03 R a step here, and LAMMPS counted 1% fewer contacts).", "",
+           f"*Same law, same trajectory.* pdcdem with {', '.join(f'`{x}`' for x in ch['same_law'])} is LAMMPS's "
+           "law: the spring of a sliding contact reset so that spring plus dashpot sit at the Coulomb limit (pdcdem's "
+           "default resets the spring alone to it, docs/model.md §2), and LAMMPS's velocity Verlet feeds the forces "
+           "the half-step velocities, which are semi-implicit Euler's (pdcdem's default predicts v(t+dt)). From the "
+           f"warmed state the two then run one trajectory: the mean relative difference of LAMMPS's samples from "
+           f"pdcdem's over the first {ch['early_steps']} steps must be within {ch['same_tolerance']:.1%}.", "",
+           f"*Statistics.* pdcdem as a user runs it against LAMMPS, from {ch['starts']} independent starts (the "
+           f"warmed state plus {DENSE_NOISE} m/s of seeded noise) of {ch['steps']} steps each, the first "
+           f"{ch['dropped']} dropped. The error bar is the standard error of the {ch['starts']} starts' means: in "
+           "this small frictional pack the pressure swings by a factor of two over episodes of ~10^4 steps "
+           "(integrated correlation time ~1500 steps at mu = 0.5), so block errors inside one run of a few thousand "
+           "steps are too small by 2-3x (an earlier version of this check reported -15% +- 6% from one run of "
+           f"6000 steps). A difference counts when it is beyond {ch['t']:g} standard errors (Student's t, 95%, at the "
+           f"~6 degrees of freedom); agreement needs that resolution within {ch['resolution_limit']:.0%}.", "",
+           "| mu | same law: contacts per grain | same law: pressure | pdcdem: contacts per grain | LAMMPS | "
+           "pdcdem: contact pressure | LAMMPS |", "| --- | --- | --- | --- | --- | --- | --- |"]
+    for c in checks:
+        p, lm = c["pdcdem"], c["lammps"]
+        out.append(f"| {c.get('mu', float('nan')):g} | {c['same_contacts_per_grain']:+.2%} | {c['same_pressure']:+.2%} | "
+                   f"{p['contacts_per_grain']:.3f} +- {p['contacts_per_grain_error']:.3f} | "
+                   f"{lm['contacts_per_grain']:.3f} +- {lm['contacts_per_grain_error']:.3f} | "
+                   f"{p['pressure']:.4g} +- {p['pressure_error']:.2g} N/m | {lm['pressure']:.4g} +- "
+                   f"{lm['pressure_error']:.2g} N/m |")
+    out += [""] + [f"- {agreement_verdict(c)}" for c in checks]
+    out += ["", "The default law's first steps, sample by sample (LAMMPS against pdcdem; the two laws part at the "
+            "first sliding contact, the trajectories by chaos after): " + "; ".join(
+                f"mu = {c['mu']:g}: contacts per grain {c['early_contacts_per_grain']:+.1%}, pressure "
+                f"{c['early_pressure']:+.1%}" for c in checks) + "."]
+    return out
 
 
 def _median_rounds(results: list, key: tuple) -> list:
@@ -1025,23 +1158,7 @@ def render(run: dict) -> str:
     out += dcdem_costs(run, f)
     checks = _checks(run)
     if checks:
-        ch = checks[0]
-        out += ["", "## Do the two codes agree?", "",
-                f"Both codes ran the dense pack of {ch['n']} grains from the same warmed state for {ch['steps']} steps "
-                f"(1 rank), sampled every {ch['every']} steps, with the bench's friction and without. Over the first "
-                f"{ch['early_steps']} steps the two trajectories are still the same flow: `early` is the mean relative "
-                "difference of LAMMPS's samples from pdcdem's. Later the trajectories decorrelate (the flow is "
-                "chaotic) and the two runs are two samples of one flow: the means over the second half, with block "
-                "standard errors (10 blocks).", "",
-                "| mu | early: contacts per grain | early: pressure | pdcdem: contacts per grain | LAMMPS | pdcdem: "
-                "contact pressure | LAMMPS |", "| --- | --- | --- | --- | --- | --- | --- |"]
-        for ch in checks:
-            p, lm = ch["pdcdem"], ch["lammps"]
-            out.append(f"| {ch.get('mu', float('nan')):g} | {ch['early_contacts_per_grain']:+.1%} | "
-                       f"{ch['early_pressure']:+.1%} | {p['contacts_per_grain']:.3f} +- {p['contacts_per_grain_error']:.3f} "
-                       f"| {lm['contacts_per_grain']:.3f} +- {lm['contacts_per_grain_error']:.3f} | {p['pressure']:.4g} +- "
-                       f"{p['pressure_error']:.2g} N/m | {lm['pressure']:.4g} +- {lm['pressure_error']:.2g} N/m |")
-        out += [""] + [f"- mu = {ch.get('mu', float('nan')):g}: " + agreement_verdict(ch) for ch in checks]
+        out += ["", "## Do the two codes agree?", ""] + agreement_text(checks)
     head = ["| regime | N | method | step | neighbours | contacts | integrate | halo | guard | other | steps/build "
             "| output per snapshot | RSS/grain |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]

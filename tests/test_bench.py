@@ -249,7 +249,8 @@ def test_quick_bench_writes_a_page_with_both_regimes(tmp_path):
         assert "## Do the two codes agree?" in text
         assert [c["mu"] for c in run["check"]] == [0.5, 0.0]
         for c in run["check"]:
-            assert c["lammps"]["contacts_per_grain"] > 0.5 and c["pdcdem"]["pressure"] > 0 and c["early_samples"] == 20
+            assert c["lammps"]["contacts_per_grain"] > 0.5 and c["pdcdem"]["pressure"] > 0
+            assert c["early_samples"] == c["same_samples"] == 10 and len(c["pdcdem"]["pressure_starts"]) == 4
 
 
 def test_point_pair_count_reproduces_the_kernels_contact_statistics():
