@@ -729,7 +729,10 @@ def agreement_text(checks: list[dict]) -> list[str]:
            "default resets the spring alone to it, docs/model.md §2), and LAMMPS's velocity Verlet feeds the forces "
            "the half-step velocities, which are semi-implicit Euler's (pdcdem's default predicts v(t+dt)). From the "
            f"warmed state the two then run one trajectory: the mean relative difference of LAMMPS's samples from "
-           f"pdcdem's over the first {ch['early_steps']} steps must be within {ch['same_tolerance']:.1%}.", "",
+           f"pdcdem's over the first {ch['early_steps']} steps must be within {ch['same_tolerance']:.1%}. pdcdem's "
+           "default law differs from LAMMPS's in these two terms by design; docs/model.md §2 (\"The slip reset, and "
+           "LAMMPS\") compares the laws term by term and measures the difference over long runs: a few percent in "
+           "the pressure at mu = 0.5, within the statistics.", "",
            f"*Statistics.* pdcdem as a user runs it against LAMMPS, from {ch['starts']} independent starts (the "
            f"warmed state plus {DENSE_NOISE} m/s of seeded noise) of {ch['steps']} steps each, the first "
            f"{ch['dropped']} dropped. The error bar is the standard error of the {ch['starts']} starts' means: in "
