@@ -95,3 +95,17 @@ def test_series_keeps_the_runs_row_of_a_step_written_twice():
 def test_mean_error_of_independent_starts():
     m, e = bench._mean_error([800.0, 900.0, 850.0, 870.0])
     assert m == 855.0 and e == pytest.approx(math.sqrt(((55**2) + 45**2 + 5**2 + 15**2) / 3) / 2, rel=1e-12)
+
+
+def test_lees_edwards_deck_starts_the_tilt_one_step_ahead():
+    """fix deform tilts the box after a step's forces: the deck leads the tilt by gamma_dot L_y dt so
+    that the forces of every step see the seam's images where pdcdem has them."""
+    from pdcdem.io import lammps
+    lines = lammps.deck(k_n=5e5, k_t=4e5, mu=0.5, beta=0.07, ct_ratio=0.9, mass=1.2, areal_density=1000.0, dt=2e-4,
+                        skin=0.006, boundary="lees_edwards", shear_rate=2.0, warm=30, steps=10, repeats=1).splitlines()
+    lead = lines.index("variable lead equal 2.0*ly*dt")
+    assert lines[lead + 1] == "change_box all xy final ${lead} units box"
+    assert lines.index("timestep 0.0002") < lead < lines.index("run 30")
+    walls = lammps.deck(k_n=5e5, k_t=4e5, mu=0.5, beta=0.07, ct_ratio=0.9, mass=1.2, areal_density=1000.0, dt=2e-4,
+                        skin=0.006, boundary="walls", walls=((0.0, -0.5), (1.0, 0.5)), warm=1, steps=1, repeats=1)
+    assert "change_box" not in walls

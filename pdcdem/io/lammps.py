@@ -12,7 +12,10 @@ and mu. LAMMPS damps with m_eff gamma v: pdcdem's C_n = beta sqrt(m_eff k_n) giv
 beta sqrt(k_n / m_eff) (m_eff = m / 2 between equal grains, m at a wall) and gamma_t = (C_t /
 C_n) gamma_n. Flat moving walls are `fix wall/gran ... shear x V`; Lees-Edwards is a triclinic
 box sheared by `fix deform ... xy erate gamma_dot remap v` (the image one cell up moves at
-gamma_dot L_y and is shifted by the tilt xy, as pdcdem's seam).
+gamma_dot L_y and is shifted by the tilt xy, as pdcdem's seam), its tilt started one step ahead
+(fix deform tilts after a step's forces). The laws differ in two terms by design, the slip reset
+and the integrator; pdcdem's `contact.slip_reset = "force"` and `time.integrator =
+"semi_implicit_euler"` are LAMMPS's (docs/model.md §2, "The slip reset, and LAMMPS").
 """
 from __future__ import annotations
 
