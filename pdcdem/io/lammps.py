@@ -12,7 +12,10 @@ and mu. LAMMPS damps with m_eff gamma v: pdcdem's C_n = beta sqrt(m_eff k_n) giv
 beta sqrt(k_n / m_eff) (m_eff = m / 2 between equal grains, m at a wall) and gamma_t = (C_t /
 C_n) gamma_n. Flat moving walls are `fix wall/gran ... shear x V`; Lees-Edwards is a triclinic
 box sheared by `fix deform ... xy erate gamma_dot remap v` (the image one cell up moves at
-gamma_dot L_y and is shifted by the tilt xy, as pdcdem's seam).
+gamma_dot L_y and is shifted by the tilt xy, as pdcdem's seam), its tilt started one step ahead
+(fix deform tilts after a step's forces). The laws differ in two terms by design, the slip reset
+and the integrator; pdcdem's `contact.slip_reset = "force"` and `time.integrator =
+"semi_implicit_euler"` are LAMMPS's (docs/model.md §2, "The slip reset, and LAMMPS").
 """
 from __future__ import annotations
 
@@ -99,7 +102,14 @@ def deck(*, k_n: float, k_t: float, mu: float, beta: float, ct_ratio: float, mas
         out.append(f"fix shear all deform 1 xy erate {_f(shear_rate)} remap v")
     out += ["compute z all contact/atom", "compute zbar all reduce ave c_z", "compute p all pressure NULL virial",
             "thermo_style custom step c_zbar c_p", f"thermo {max(1, sample_every or steps)}",
-            f"timestep {_f(dt)}", f"run {warm}"]
+            f"timestep {_f(dt)}"]
+    if boundary == "lees_edwards":
+        # fix deform tilts the box at the end of a step, after that step's forces: the forces of
+        # step n see the seam's images at the tilt of step n-1, gamma_dot L_y dt behind (0.03 R
+        # a step in the bench's dense pack: 1% fewer contacts). Starting the tilt one step ahead
+        # puts the images where pdcdem has them at every step's forces (docs/bench.md)
+        out += [f"variable lead equal {_f(shear_rate)}*ly*dt", "change_box all xy final ${lead} units box"]
+    out.append(f"run {warm}")
     out += [f"run {steps}" for _ in range(repeats)]
     return "\n".join(out) + "\n"
 
