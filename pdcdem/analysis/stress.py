@@ -29,6 +29,14 @@ bin edges, no kernel width to choose, and the same cost as a per-grain sum). A s
 beyond a wall counts nowhere; with Lees-Edwards the part beyond y = L_y (or below 0) counts
 at the other side. Bin area A = L_x h; cell area L_x L_y.
 
+Under the Lees-Edwards barostat (operations/barostat.py) the cell's height L_y(t) moves and
+the grains' y follow it affinely: the bins then follow the cell too, bin k covering
+[k, k + 1] L_y(t) / n at each sample (the edges written, `y_edges`, are those of the start's
+height, H_0), and each sample's sums are taken over the bins' area at that sample, L_x L_y(t)
+/ n (accumulated as the sample's sum times H_0 / L_y(t), then divided by the area at H_0).
+The window's mean height is `cell_height`; the shear rate is the velocity's slope over y at
+that height. With walls, or a fixed-height Lees-Edwards cell, the factor is 1.
+
 Derived, per bin and for the cell (time averages: sums over the window's samples first):
   pressure P          = (sigma_xx + sigma_yy) / 2
   shear_stress tau    = -(sigma_xy + sigma_yx) / 2 (positive when it resists a positive
@@ -43,6 +51,9 @@ Derived, per bin and for the cell (time averages: sums over the window's samples
   inertial_number I   = |shear_rate| d sqrt(rho / P), d the mean grain diameter and rho the
                         grains' material areal density m / (pi R^2) (mean over grains), so
                         that rho / P is in s2 m-2 like P's force per length
+  solid_fraction phi  = the grains' area in the bin (each disk's exact area in it) over the
+                        bin's area; the cell's: the sum over the bins over their area (with
+                        walls the bins span the start's height, not the wall lines')
   coordination Z      = contacts per grain (grain and wall contacts; area-weighted per bin)
   coordination_2      = Z of the grains with at least two contacts (rattlers removed)
   sliding_fraction    = the share of contacts held at the Coulomb limit (DCDEM: each
@@ -67,10 +78,10 @@ C_GRAIN, C_PARTNER, C_RX, C_RY, C_NX, C_NY, C_FN, C_FT, C_W, C_SLIDING, C_POINT 
 
 BIN_TENSORS = ("stress", "stress_symmetric", "stress_kinetic", "stress_contact", "fabric")
 BIN_SCALARS = ("pressure", "shear_stress", "antisymmetric", "mu_eff", "velocity_x", "shear_rate",
-               "inertial_number", "coordination", "coordination_2", "sliding_fraction")
+               "inertial_number", "solid_fraction", "coordination", "coordination_2", "sliding_fraction")
 UNITS = {"stress": "N m-1", "stress_symmetric": "N m-1", "stress_kinetic": "N m-1", "stress_contact": "N m-1", "fabric": "",
          "pressure": "N m-1", "shear_stress": "N m-1", "antisymmetric": "N m-1", "mu_eff": "",
-         "velocity_x": "m s-1", "shear_rate": "s-1", "inertial_number": "", "coordination": "",
+         "velocity_x": "m s-1", "shear_rate": "s-1", "inertial_number": "", "solid_fraction": "", "coordination": "",
          "coordination_2": "", "sliding_fraction": ""}
 DEFINITIONS = ("compressive-positive 2D stress [N/m], sigma[i, j] with i the force and j the lever component; "
                "kinetic = sum m v' v' / A about the bin's mean velocity over the window; contact = -sum f r / A over the "
@@ -78,11 +89,13 @@ DEFINITIONS = ("compressive-positive 2D stress [N/m], sigma[i, j] with i the for
                "by its length in each (line-of-centres split); P = tr/2, shear_stress = -(s_xy + s_yx)/2, "
                "antisymmetric = (s_xy - s_yx)/2, mu_eff = shear_stress/P, I = |shear_rate| d sqrt(rho/P) with d the mean "
                "diameter and rho = m/(pi R^2) averaged over grains; Z per grain incl. wall contacts, coordination_2 over "
-               "grains with >= 2 contacts; fabric = <n n>; cell values: the same over the whole cell; sums over the "
-               "window's samples")
+               "grains with >= 2 contacts; fabric = <n n>; solid_fraction = grain area in the bin / bin area; cell values: "
+               "the same over the whole cell; sums over the window's samples; under the Lees-Edwards barostat the bins "
+               "follow the cell's height (bin k = [k, k+1] L_y(t)/n, each sample over its own bin area; y_edges are the "
+               "start's, cell_height the window's mean L_y)")
 SUMS = ("mass", "momentum_x", "momentum_y", "kinetic", "contact", "area", "z_area", "z2_area", "z2_zarea", "n_contacts",
         "sliding", "fabric")
-CELL_SUMS = ("contact", "grains", "z", "grains_2", "z_2", "n_contacts", "sliding", "fabric")
+CELL_SUMS = ("contact", "grains", "z", "grains_2", "z_2", "n_contacts", "sliding", "fabric", "height")
 WALL_QUANTITIES = ("normal_stress", "shear_stress", "force", "height", "velocity_x", "velocity_y")
 WALL_UNITS = {"normal_stress": "N m-1", "shear_stress": "N m-1", "force": "N", "height": "m", "velocity_x": "m s-1",
               "velocity_y": "m s-1"}
@@ -161,22 +174,33 @@ def contacts_of(log: np.ndarray) -> dict:
             "sliding": np.bincount(which, w * log[:, C_SLIDING], n) if n else np.zeros(0)}
 
 
-def wall_forces(log: np.ndarray, n_walls: int) -> np.ndarray:
-    """(n_walls, 2) the force of the grains on each wall (minus the rows' forces on them),
-    summed in the log's order."""
+def wall_forces(log: np.ndarray, n_walls: int, rough: tuple | None = None) -> np.ndarray:
+    """(n_walls, 2) the force of the grains on each wall, summed in the log's order: minus
+    the rows' forces on the grains that touch a wall line (partner -1 - k), plus, for rough
+    walls (`rough` = (n_free, n_row): wall k's glued grains have global ids n_free + k n_row
+    ... n_free + (k + 1) n_row - 1), the rows' forces on the glued grains (their own side of
+    each contact with a free grain: the force the wall's operation sums, operations/walls.py;
+    for DCDEM not the free grains' side with its sign changed)."""
     out = np.zeros((n_walls, 2))
     f = row_forces(log)
     for k in range(n_walls):
         on = log[:, C_PARTNER] == -1 - k
         out[k] = -f[on].sum(0) if on.any() else 0.0
+    if rough is not None and rough[1] > 0:
+        n_free, n_row = (int(v) for v in rough)
+        grain = log[:, C_GRAIN]
+        for k in range(min(n_walls, 2)):
+            glued = (grain >= n_free + k * n_row) & (grain < n_free + (k + 1) * n_row)
+            if glued.any():
+                out[k] += f[glued].sum(0)
     return out
 
 
-def wall_stresses(log: np.ndarray, lines: np.ndarray, length_x: float) -> dict:
+def wall_stresses(log: np.ndarray, lines: np.ndarray, length_x: float, rough: tuple | None = None) -> dict:
     """Per wall: normal and shear stress (compressive positive, tau in the bins' sign: the
     stress the wall's grains carry), the force on it, its height and x and y velocity (a
-    pressure-controlled wall moves in y)."""
-    force = wall_forces(log, len(lines))
+    pressure-controlled wall moves in y); `rough` as wall_forces'."""
+    force = wall_forces(log, len(lines), rough)
     side = lines[:, 1]
     return {"normal_stress": -side * force[:, 1] / length_x, "shear_stress": side * force[:, 0] / length_x,
             "force": force, "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy(),
@@ -202,19 +226,36 @@ class StressAccumulator:
 
     @property
     def height(self) -> float:
+        """The bins' reference height H_0 (the start's)."""
         return float(self.edges[-1] - self.edges[0])
 
-    def _images(self, y, *arrays):
-        """With Lees-Edwards: every row again one cell up and one down (the parts beyond the
-        seam then fall in the bins at the other side; the rest falls outside)."""
+    def _images(self, y0, y1, ly, t):
+        """With Lees-Edwards: every lever segment [y0, y1] (and its tensor t) again one cell up
+        and one down, both ends moved (the parts beyond the seam then fall in the bins at the
+        other side; the rest falls outside)."""
         if self.le_velocity is None:
-            return (y, *arrays)
-        ly = self.height
-        return (np.concatenate([y, y + ly, y - ly]), *(np.concatenate([a, a, a]) for a in arrays))
+            return y0, y1, t
+        return (np.concatenate([y0, y0 + ly, y0 - ly]), np.concatenate([y1, y1 + ly, y1 - ly]),
+                np.concatenate([t, t, t]))
 
-    def add(self, grains: dict, log: np.ndarray):
+    def add(self, grains: dict, log: np.ndarray, length_y: float | None = None, le_velocity: float | None = None):
         """One sample: `grains` gid, pos, vel, mass, radius of all grains in global-id order;
-        `log` every contact-log row, ordered by grain (stable: each grain's in kernel order)."""
+        `log` every contact-log row, ordered by grain (stable: each grain's in kernel order).
+        With Lees-Edwards, `length_y` and `le_velocity`: the cell's height and seam velocity
+        jump now (a barostat moves them; default: the start's); the bins then span the
+        current height and the sums are scaled to the reference bins' area."""
+        if self.le_velocity is None or length_y is None or float(length_y) == self.height:
+            self._add(grains, log, self.edges, self.height, self.le_velocity, None)
+            return
+        ly = float(length_y)
+        scale = ly / self.height
+        edges = self.edges[0] + (self.edges - self.edges[0]) * scale
+        u = self.le_velocity * scale if le_velocity is None else float(le_velocity)
+        self._add(grains, log, edges, ly, u, 1.0 / scale)
+
+    def _add(self, grains, log, edges, ly, le_velocity, weight):
+        """One sample over the bins `edges` of a cell of height ly; `weight` (None: 1) the
+        sample's bin area at H_0 over its own, for the sums that are densities."""
         gid = np.asarray(grains["gid"], np.int64)
         y, vx, vy = grains["pos"][:, 1], grains["vel"][:, 0], grains["vel"][:, 1]
         mass, radius = np.asarray(grains["mass"], float), np.asarray(grains["radius"], float)
@@ -226,14 +267,16 @@ class StressAccumulator:
         fy, fvx, fvy, fm, fr = y[free], vx[free], vy[free], mass[free], radius[free]
         # kinetic: the profiles' area weights (the seam images for Lees-Edwards)
         yk, vxk, vyk, mk, rk, idx = fy, fvx, fvy, fm, fr, np.flatnonzero(free)
-        if self.le_velocity is not None:
-            ly, u = self.height, self.le_velocity
-            lo, hi = fy - fr < self.edges[0], fy + fr > self.edges[-1]
+        if le_velocity is not None:
+            u = le_velocity
+            lo, hi = fy - fr < edges[0], fy + fr > edges[-1]
             yk = np.concatenate([fy, fy[lo] + ly, fy[hi] - ly])
             vxk = np.concatenate([fvx, fvx[lo] + u, fvx[hi] - u])
             vyk, mk, rk, idx = (np.concatenate([a, a[lo], a[hi]]) for a in (fvy, fm, fr, idx))
-        i, b, area = bin_overlaps(yk, rk, self.edges)
+        i, b, area = bin_overlaps(yk, rk, edges)
         w = mk[i] * area / (np.pi * rk[i] ** 2)
+        if weight is not None:
+            w = w * weight
         v = np.stack([vxk[i], vyk[i]], 1)
         s["mass"] += np.bincount(b, w, n)
         s["momentum_x"] += np.bincount(b, w * v[:, 0], n)
@@ -245,12 +288,14 @@ class StressAccumulator:
         row_grain = np.searchsorted(gid, log[:, C_GRAIN].astype(np.int64))
         y0 = y[row_grain]
         t = row_tensors(log)
-        yi, y1, ti = self._images(y0, y0 + log[:, C_RY], t)
-        r, bb, frac = segment_fractions(yi, y1, self.edges)
+        yi, y1, ti = self._images(y0, y0 + log[:, C_RY], ly, t)
+        r, bb, frac = segment_fractions(yi, y1, edges)
+        if weight is not None:
+            frac = frac * weight
         for p in range(2):
             for q in range(2):
                 s["contact"][:, p, q] += np.bincount(bb, frac * ti[r, p, q], n)
-                self.cell["contact"][p, q] += t[:, p, q].sum()
+                self.cell["contact"][p, q] += t[:, p, q].sum() * (1.0 if weight is None else weight)
         # the contact network: Z per grain (area-weighted per bin), contacts by their point
         c = contacts_of(log)
         c_grain = np.searchsorted(gid, c["grain"])
@@ -259,17 +304,17 @@ class StressAccumulator:
         c = {k: v[own] for k, v in c.items()}
         c_grain = c_grain[own]
         zi = z[idx[i]]
-        s["area"] += np.bincount(b, area, n)
+        s["area"] += np.bincount(b, area if weight is None else area * weight, n)
         s["z_area"] += np.bincount(b, area * zi, n)
         two = zi >= 2
         s["z2_area"] += np.bincount(b[two], area[two], n)
         s["z2_zarea"] += np.bincount(b[two], area[two] * zi[two], n)
         yc = y[c_grain] + c["lever"][:, 1]
         nn = c["normal"][:, :, None] * c["normal"][:, None, :]
-        if self.le_velocity is not None:
-            yc = np.mod(yc - self.edges[0], self.height) + self.edges[0]
-        h = self.height / n
-        cb = np.clip(np.floor((yc - self.edges[0]) / h).astype(np.int64), 0, n - 1)
+        if le_velocity is not None:
+            yc = np.mod(yc - edges[0], ly) + edges[0]
+        h = ly / n
+        cb = np.clip(np.floor((yc - edges[0]) / h).astype(np.int64), 0, n - 1)
         s["n_contacts"] += np.bincount(cb, minlength=n)
         s["sliding"] += np.bincount(cb, c["sliding"], n)
         for p in range(2):
@@ -284,6 +329,7 @@ class StressAccumulator:
         cell["n_contacts"] += len(c_grain)
         cell["sliding"] += c["sliding"].sum()
         cell["fabric"] += nn.sum(0)
+        cell["height"] += ly
         self.samples += 1
 
     def result(self) -> dict:
@@ -293,6 +339,9 @@ class StressAccumulator:
         samples = max(self.samples, 1)
         h = self.height / n
         centres = 0.5 * (self.edges[1:] + self.edges[:-1])
+        mean_height = float(cell["height"]) / samples if self.samples else self.height
+        # the bins' centres at the window's mean height (they follow a barostat's cell)
+        y_rate = self.edges[0] + (centres - self.edges[0]) * (mean_height / self.height)
         with np.errstate(invalid="ignore", divide="ignore"):
             # sum w (v - V)(v - V) = sum w v v - M V V, V the bin's mean velocity over the window
             mom = np.stack([s["momentum_x"], s["momentum_y"]], 1)
@@ -301,22 +350,25 @@ class StressAccumulator:
             kin = fluct / (samples * self.length_x * h)
             con = s["contact"] / (samples * self.length_x * h)
             vel = s["momentum_x"] / np.where(s["mass"] > 0, s["mass"], np.nan)
-            rate = np.gradient(vel, centres) if n > 1 else np.full(n, np.nan)
+            rate = np.gradient(vel, y_rate) if n > 1 else np.full(n, np.nan)
             out = _derived(kin + con, rate, self.rho, self.diameter)
             out |= {"stress_kinetic": kin, "stress_contact": con, "velocity_x": vel,
+                    "solid_fraction": s["area"] / (samples * self.length_x * h),
                     "coordination": s["z_area"] / s["area"], "coordination_2": s["z2_zarea"] / s["z2_area"],
                     "sliding_fraction": s["sliding"] / s["n_contacts"],
                     "fabric": s["fabric"] / s["n_contacts"][:, None, None]}
             kin_c = fluct.sum(0) / (samples * self.length_x * self.height)
             con_c = cell["contact"] / (samples * self.length_x * self.height)
             ok = np.isfinite(vel)
-            rate_c = np.polyfit(centres[ok], vel[ok], 1)[0] if ok.sum() >= 2 else np.nan
+            rate_c = np.polyfit(y_rate[ok], vel[ok], 1)[0] if ok.sum() >= 2 else np.nan
             cell_out = _derived(kin_c + con_c, rate_c, self.rho, self.diameter)
             cell_out |= {"stress_kinetic": kin_c, "stress_contact": con_c, "velocity_x": np.nan,
+                         "solid_fraction": s["area"].sum() / (samples * self.length_x * self.height),
                          "coordination": cell["z"] / cell["grains"], "coordination_2": cell["z_2"] / cell["grains_2"],
                          "sliding_fraction": cell["sliding"] / cell["n_contacts"],
                          "fabric": cell["fabric"] / cell["n_contacts"]}
         out |= {f"cell_{k}": np.asarray(v, float) for k, v in cell_out.items()}
+        out["cell_height"] = np.asarray(mean_height, float)
         return out
 
     def state(self) -> dict:
@@ -328,12 +380,15 @@ class StressAccumulator:
     def restore(self, state: dict):
         self.sums = {k: np.array(state[f"bin_{k}"], float) for k in SUMS}
         flat, at = np.asarray(state["cell"], float), 0
+        self.samples = int(state["samples"])
+        if len(flat) == sum(int(np.prod(np.shape(self.cell[k]))) for k in CELL_SUMS) - 1:
+            # a checkpoint from before the height sum: its bins were at the start's height
+            flat = np.append(flat, self.samples * self.height)
         for k in CELL_SUMS:
             shape = np.shape(self.cell[k])
             size = int(np.prod(shape))
             self.cell[k] = flat[at:at + size].reshape(shape).copy()
             at += size
-        self.samples = int(state["samples"])
 
 
 def _derived(sigma, rate, rho, diameter) -> dict:

@@ -56,6 +56,10 @@ class Stress(Windowed):
         self.diameter, self.rho = (float(v) for v in sim.strips.max(mine))
         self.acc = StressAccumulator(self.edges, s["domain.length_x"], le, self.rho, self.diameter)
         self.length_x = float(s["domain.length_x"])
+        # rough walls are glued grains (global ids after the free ones): their contacts are the
+        # walls' reaction, not the wall lines' (which no grain reaches between them)
+        b = sim.boundary
+        self.rough = (b.n_free, b.n_row) if b is not None and getattr(b, "rough", False) else None
         self.written = []    # (step, time, result) on rank 0
         self.wall_rows = []  # (step, time, wall stresses) on rank 0
 
@@ -65,9 +69,10 @@ class Stress(Windowed):
         self.samples += 1
         walls = None
         if log is not None:
-            self.acc.add(grains, log)
+            # under the barostat the bins follow the cell's height (analysis/stress.py)
+            self.acc.add(grains, log, sim.box.length_y, sim.box.le_velocity)
             if len(sim.walls):
-                walls = wall_stresses(log, sim.walls, self.length_x)
+                walls = wall_stresses(log, sim.walls, self.length_x, self.rough)
                 self.wall_rows.append((sim.step_count, sim.t, walls))
         if len(sim.walls) and self.output is not None:
             n = len(sim.walls)
@@ -75,14 +80,15 @@ class Stress(Windowed):
             self.output.series(WALL_STRESS, sim.step_count, sim.t, walls, shapes, units=WALL_UNITS,
                                attrs={"walls": n, "definitions": "per wall (0 bottom, 1 top): normal_stress = "
                                       "-side F_y / L_x, shear_stress = side F_x / L_x, F the grains' force on the "
-                                      "wall from the contact log (compressive positive, the bins' sign)"})
+                                      "wall from the contact log (compressive positive, the bins' sign); rough walls: "
+                                      "F the force on the wall's glued grains"})
 
     def _write_series(self, sim, values):
         n = self.acc.n_bins
         shapes = {q: (n, 2, 2) for q in BIN_TENSORS} | {q: (n,) for q in BIN_SCALARS}
         shapes |= {f"cell_{q}": (2, 2) for q in BIN_TENSORS} | {f"cell_{q}": () for q in BIN_SCALARS}
-        shapes |= {"samples": (), "complete": ()}
-        units = UNITS | {f"cell_{q}": u for q, u in UNITS.items()}
+        shapes |= {"samples": (), "complete": (), "cell_height": ()}
+        units = UNITS | {f"cell_{q}": u for q, u in UNITS.items()} | {"cell_height": "m"}
         attrs = {"bins": n, "sample_every": self.every, "window": self.window, "length_x": self.length_x,
                  "mean_diameter": self.diameter, "areal_density": self.rho, "definitions": DEFINITIONS}
         self.output.series(STRESS, sim.step_count, sim.t, values, shapes, static={"y_edges": self.edges},
