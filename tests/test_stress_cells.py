@@ -115,6 +115,12 @@ def test_rough_walls_carry_the_load_and_the_bulk_friction(method):
     got = np.array([w["force"] for _, _, w in rows])
     assert len(rows) >= 240 and np.abs(got[:, 1, 1]).min() > 0.0  # the top wall is pressed at every sample
     assert got == pytest.approx(np.array(forces), rel=1e-9, abs=1e-9 * 500.0 * 0.4)
+    free = np.array([w["force_free_side"] for _, _, w in rows])
+    if method == "dem":  # each contact's two sides are equal and opposite
+        assert free == pytest.approx(got, rel=1e-9, abs=1e-9 * 500.0 * 0.4)
+    else:  # not for DCDEM: its sides differ by a few per cent (the flow's momentum sees the free side)
+        print(f"glued side {got.mean(0).ravel()}, free side {free.mean(0).ravel()}")
+        assert np.abs(free.mean(0) - got.mean(0)).max() > 1e-6 * 500.0 * 0.4
     normal = np.array([w["normal_stress"] for _, _, w in rows])
     shear = np.array([w["shear_stress"] for _, _, w in rows])
     print(f"{method}: wall normal stress {normal.mean(0)}, shear {shear.mean(0)}")

@@ -43,6 +43,31 @@ def shear_rate_for(inertial: float, diameter: float, rho: float, pressure: float
     return inertial * sqrt_pressure_speed(pressure, rho) / diameter
 
 
+def shear_band(y_over_h, u_over_v, d_over_h: float) -> dict:
+    """Where a steady velocity profile shears: the local shear rate s = d(u/V)/d(y/H)
+    (central differences over the bins inside the cell, 0 <= y/H <= 1, with a finite
+    velocity; 1 everywhere for uniform shear) and the band where s exceeds half its maximum.
+    Returns the band's total width (over H and in mean diameters: the sum of the widths of
+    its bins, each bin the spacing of the centres), its extent (lowest and highest bin
+    centre, over H), the maximum s and the share of u/V's change across the cell that
+    happens inside the band. NaNs if fewer than 3 bins qualify."""
+    y, u = np.asarray(y_over_h, float), np.asarray(u_over_v, float)
+    ok = np.isfinite(u) & (y >= 0.0) & (y <= 1.0)
+    y, u = y[ok], u[ok]
+    nan = float("nan")
+    if len(y) < 3:
+        return {"width": nan, "width_d": nan, "low": nan, "high": nan, "max_rate": nan, "share": nan}
+    s = np.gradient(u, y)
+    top = float(np.max(s))
+    band = s > 0.5 * top
+    dy = np.gradient(y)
+    width = float(dy[band].sum())
+    # u's change carried inside the band: the rate integrated over its bins, over the total
+    share = float((s * dy)[band].sum() / (s * dy).sum()) if (s * dy).sum() > 0 else nan
+    return {"width": width, "width_d": width / d_over_h, "low": float(y[band].min()), "high": float(y[band].max()),
+            "max_rate": top, "share": share}
+
+
 def mu_of_i(i, mu_s: float, mu_2: float, i_0: float):
     """mu(I) = mu_s + (mu_2 - mu_s) / (I_0 / I + 1)."""
     i = np.asarray(i, float)

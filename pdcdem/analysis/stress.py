@@ -96,9 +96,9 @@ DEFINITIONS = ("compressive-positive 2D stress [N/m], sigma[i, j] with i the for
 SUMS = ("mass", "momentum_x", "momentum_y", "kinetic", "contact", "area", "z_area", "z2_area", "z2_zarea", "n_contacts",
         "sliding", "fabric")
 CELL_SUMS = ("contact", "grains", "z", "grains_2", "z_2", "n_contacts", "sliding", "fabric", "height")
-WALL_QUANTITIES = ("normal_stress", "shear_stress", "force", "height", "velocity_x", "velocity_y")
-WALL_UNITS = {"normal_stress": "N m-1", "shear_stress": "N m-1", "force": "N", "height": "m", "velocity_x": "m s-1",
-              "velocity_y": "m s-1"}
+WALL_QUANTITIES = ("normal_stress", "shear_stress", "force", "force_free_side", "height", "velocity_x", "velocity_y")
+WALL_UNITS = {"normal_stress": "N m-1", "shear_stress": "N m-1", "force": "N", "force_free_side": "N", "height": "m",
+              "velocity_x": "m s-1", "velocity_y": "m s-1"}
 
 
 def row_forces(log: np.ndarray) -> np.ndarray:
@@ -174,13 +174,15 @@ def contacts_of(log: np.ndarray) -> dict:
             "sliding": np.bincount(which, w * log[:, C_SLIDING], n) if n else np.zeros(0)}
 
 
-def wall_forces(log: np.ndarray, n_walls: int, rough: tuple | None = None) -> np.ndarray:
+def wall_forces(log: np.ndarray, n_walls: int, rough: tuple | None = None, free_side: bool = False) -> np.ndarray:
     """(n_walls, 2) the force of the grains on each wall, summed in the log's order: minus
     the rows' forces on the grains that touch a wall line (partner -1 - k), plus, for rough
     walls (`rough` = (n_free, n_row): wall k's glued grains have global ids n_free + k n_row
     ... n_free + (k + 1) n_row - 1), the rows' forces on the glued grains (their own side of
     each contact with a free grain: the force the wall's operation sums, operations/walls.py;
-    for DCDEM not the free grains' side with its sign changed)."""
+    for DCDEM not the free grains' side with its sign changed). `free_side`: for rough walls,
+    minus the rows' forces on the free grains from the glued ones instead (the force the flow
+    receives, with its sign changed; equal to the glued side for DEM)."""
     out = np.zeros((n_walls, 2))
     f = row_forces(log)
     for k in range(n_walls):
@@ -189,10 +191,17 @@ def wall_forces(log: np.ndarray, n_walls: int, rough: tuple | None = None) -> np
     if rough is not None and rough[1] > 0:
         n_free, n_row = (int(v) for v in rough)
         grain = log[:, C_GRAIN]
+        partner = log[:, C_PARTNER]
         for k in range(min(n_walls, 2)):
-            glued = (grain >= n_free + k * n_row) & (grain < n_free + (k + 1) * n_row)
-            if glued.any():
-                out[k] += f[glued].sum(0)
+            lo, hi = n_free + k * n_row, n_free + (k + 1) * n_row
+            if free_side:
+                on = (partner >= lo) & (partner < hi) & (grain < n_free)
+                if on.any():
+                    out[k] -= f[on].sum(0)
+            else:
+                glued = (grain >= lo) & (grain < hi)
+                if glued.any():
+                    out[k] += f[glued].sum(0)
     return out
 
 
@@ -203,7 +212,7 @@ def wall_stresses(log: np.ndarray, lines: np.ndarray, length_x: float, rough: tu
     force = wall_forces(log, len(lines), rough)
     side = lines[:, 1]
     return {"normal_stress": -side * force[:, 1] / length_x, "shear_stress": side * force[:, 0] / length_x,
-            "force": force, "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy(),
+            "force": force, "force_free_side": wall_forces(log, len(lines), rough, free_side=True), "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy(),
             "velocity_y": lines[:, 3].copy()}
 
 

@@ -76,12 +76,14 @@ class Stress(Windowed):
                 self.wall_rows.append((sim.step_count, sim.t, walls))
         if len(sim.walls) and self.output is not None:
             n = len(sim.walls)
-            shapes = {q: (n, 2) if q == "force" else (n,) for q in WALL_QUANTITIES}
+            shapes = {q: (n, 2) if q.startswith("force") else (n,) for q in WALL_QUANTITIES}
             self.output.series(WALL_STRESS, sim.step_count, sim.t, walls, shapes, units=WALL_UNITS,
                                attrs={"walls": n, "definitions": "per wall (0 bottom, 1 top): normal_stress = "
                                       "-side F_y / L_x, shear_stress = side F_x / L_x, F the grains' force on the "
                                       "wall from the contact log (compressive positive, the bins' sign); rough walls: "
-                                      "F the force on the wall's glued grains"})
+                                      "F the force on the wall's glued grains; force_free_side: minus the force on "
+                                      "the free grains from the wall (equal to F when each contact's two sides are "
+                                      "equal and opposite, as for DEM)"})
 
     def _write_series(self, sim, values):
         n = self.acc.n_bins

@@ -7,7 +7,14 @@ fraction, the walls' samples):
   over the window (with Lees-Edwards, every bin). P and tau are the bins' mean pressure and
   shear stress, mu = tau / P; the shear rate is the least-squares slope of the bins' mean
   velocity over y; I = gamma_dot d sqrt(rho / P); phi, Z, Z without rattlers, the sliding
-  share and the antisymmetric stress over P are the bins' means;
+  share and the antisymmetric stress over P are the bins' means. With Lees-Edwards (the
+  barostat) the stress recorder's bins follow the cell's height, so P and phi are the pack's
+  (phi from the stress recorder's bins; the profiles' bins stay at the start's height), the
+  shear rate is the imposed one (its mean over the cell, exactly) and phi_cell the grains'
+  area over the cell's mean area in the window;
+- the walls' stresses per window (rough walls: the force on their glued grains): the top
+  wall's mean normal stress over the imposed P, and the walls' shear over normal stress
+  (their mu, which a steady plane shear's uniform shear stress makes the bulk's);
 - the steady test (rheology_criteria, analysis/steady.settling) on mu, phi and P, and every
   quantity's block-average mean and error over the steady window;
 - the steady velocity profile (bins' velocity over the wall speed difference) and the share of
@@ -25,11 +32,11 @@ import h5py
 import numpy as np
 
 from ..analysis import steady
-from ..analysis.rheology import fit_mu_i, fit_phi_i
+from ..analysis.rheology import fit_mu_i, fit_phi_i, shear_band
 from . import rheology_criteria as crit
 
 QUANTITIES = ("mu", "phi", "phi_cell", "pressure", "inertial", "coordination", "coordination_2", "sliding", "antisymmetric_over_p",
-              "shear_fraction")
+              "shear_fraction", "wall_p_ratio", "wall_mu")
 
 
 def read(path: Path) -> dict:
@@ -47,6 +54,9 @@ def read(path: Path) -> dict:
         out["diameter"] = float(s.attrs["mean_diameter"])
         out["rho"] = float(s.attrs["areal_density"])
         out["phi"] = f["observables/profiles/solid_fraction/value"][()]
+        # the stress recorder's bins (they follow a barostat's cell; not in files from before they did)
+        out["phi_stress"] = s["solid_fraction/value"][()] if "solid_fraction" in s else None
+        out["cell_height"] = s["cell_height/value"][()] if "cell_height" in s else None
         out["length_x"] = float(s.attrs["length_x"])
         radius = f["particles/grains/radius/value"][0]
         n = int(tomllib.loads(f["parameters"].attrs["scene_toml"])["grains"]["count"])
@@ -56,6 +66,9 @@ def read(path: Path) -> dict:
             out["wall_time"] = w["height/time"][()]
             out["wall_height"] = w["height/value"][()]
             out["wall_vx"] = w["velocity_x/value"][()]
+            out["wall_normal"] = w["normal_stress/value"][()]
+            out["wall_shear"] = w["shear_stress/value"][()]
+            out["wall_force"] = w["force/value"][()]
         e = f["observables/energy"].attrs if "observables/energy" in f else {}
         out["energy_error"] = float(e.get("relative_error", float("nan")))
         out["scene"] = tomllib.loads(f["parameters"].attrs["scene_toml"])
@@ -77,6 +90,7 @@ def _windows(data: dict) -> dict:
     y = 0.5 * (edges[1:] + edges[:-1])
     d = data["diameter"]
     walls = "wall_time" in data
+    le_height = data["cell_height"] is not None and not walls  # the bins follow the barostat's cell
     out = {q: [] for q in QUANTITIES}
     out["time"], out["height"], out["velocity"], out["dv"] = t, [], [], []
     prev = -np.inf
@@ -88,10 +102,18 @@ def _windows(data: dict) -> dict:
             bottom = float(data["wall_height"][sel, 0].mean())
             dv = float(np.mean(data["wall_vx"][sel, 1] - data["wall_vx"][sel, 0]))
             bulk = (y >= bottom + crit.BULK_DIAMETERS * d) & (y <= top - crit.BULK_DIAMETERS * d)
+            normal, shear = data["wall_normal"][sel], data["wall_shear"][sel]
+            p_wall = float(data["scene"]["domain"]["wall_pressure"])
+            wall_p_ratio = float(normal[:, 1].mean()) / p_wall
+            # both walls' |tau| / sigma_n (their shear stresses have opposite signs in the walls' convention)
+            wall_mu = float(np.mean(np.abs(shear.mean(0)) / normal.mean(0))) if len(normal) else float("nan")
         else:  # Lees-Edwards: every bin is bulk
             top, bottom = float(edges[-1]), float(edges[0])
             dv = float("nan")
             bulk = np.ones(len(y), bool)
+            wall_p_ratio = wall_mu = float("nan")
+            if le_height:  # the window's mean cell height: the bins span it
+                top = float(edges[0] + data["cell_height"][k])
         prev = tk
         with np.errstate(invalid="ignore", divide="ignore"):
             p = float(np.nanmean(data["pressure"][k, bulk])) if bulk.any() else float("nan")
@@ -105,28 +127,43 @@ def _windows(data: dict) -> dict:
         out["pressure"].append(p)
         if walls:
             out["inertial"].append(abs(rate) * d * math.sqrt(data["rho"] / p) if p > 0 else float("nan"))
+        elif le_height:
+            # Lees-Edwards: the imposed rate (the cell's mean shear rate, exactly) at the bins' P
+            dom = data["scene"]["domain"]
+            out["inertial"].append(abs(dom["shear_rate"]) * d * math.sqrt(data["rho"] / p) if p > 0 else float("nan"))
         else:
-            # Lees-Edwards: the imposed rate at the barostat's P_yy (which it holds on average). The
-            # stress recorder's bins stay at the start's height while the barostat moves the cell's,
-            # so its absolute stresses are off by that change (tau / P, a ratio, is kept)
+            # a file from before the bins followed the cell: the imposed rate at the barostat's target
+            # (its absolute stresses are off by the height's change; tau / P, a ratio, is kept)
             dom = data["scene"]["domain"]
             out["inertial"].append(abs(dom["shear_rate"]) * d * math.sqrt(data["rho"] / dom["barostat_pressure"]))
-        # the profiles' bins are fixed at the start's height: under the Lees-Edwards barostat the
-        # cell's height moves and the bins' fraction is not the pack's (not measured there)
-        out["phi"].append(float(np.nanmean(data["phi"][k, bulk])) if walls else float("nan"))
+        # the profiles' bins are fixed at the start's height: under the Lees-Edwards barostat phi
+        # comes from the stress recorder's bins, which follow the cell (when the file has them)
+        if walls:
+            out["phi"].append(float(np.nanmean(data["phi"][k, bulk])))
+        else:
+            out["phi"].append(float(np.nanmean(data["phi_stress"][k])) if le_height else float("nan"))
+        out["wall_p_ratio"].append(wall_p_ratio)
+        out["wall_mu"].append(wall_mu)
         out["coordination"].append(float(np.nanmean(data["coordination"][k, bulk])))
         out["coordination_2"].append(float(np.nanmean(data["coordination_2"][k, bulk])))
         out["sliding"].append(float(np.nanmean(data["sliding_fraction"][k, bulk])))
         out["antisymmetric_over_p"].append(float(np.nanmean(data["antisymmetric"][k, bulk])) / p)
         out["shear_fraction"].append(rate * (top - bottom) / dv if walls and dv else float("nan"))
         out["height"].append(top - bottom)
-        out["phi_cell"].append(data["grain_area"] / (data["length_x"] * (top - bottom)) if walls else float("nan"))
-        out["velocity"].append(v / dv if walls and dv else v)
+        out["phi_cell"].append(data["grain_area"] / (data["length_x"] * (top - bottom)) if walls or le_height
+                               else float("nan"))
+        if walls:
+            out["velocity"].append(v / dv if dv else v)
+        else:  # over the seam's velocity jump gamma_dot L_y, the walls' V
+            jump = abs(data["scene"]["domain"]["shear_rate"]) * (top - bottom)
+            out["velocity"].append(v / jump)
         out["dv"].append(dv)
     for q in QUANTITIES + ("height", "dv"):
         out[q] = np.asarray(out[q], float)
     out["velocity"] = np.asarray(out["velocity"], float)
     out["y"] = y
+    out["walls"] = walls
+    out["y_fraction"] = (y - edges[0]) / (edges[-1] - edges[0])  # of the bins' span (a barostat's cell: of L_y(t))
     return out
 
 
@@ -143,6 +180,7 @@ def analyse_run(path: Path, plan, case) -> dict:
     from .rheology import settle_time
     t_settle = settle_time(plan, case)
     res["settle_time"] = t_settle
+    res["wall_x_imbalance"] = wall_x_imbalance(data, t_settle)
     res["strain"] = (t - t_settle) * rate  # strain of shear after the settling time (the walls move from t = 0)
     starts = t_settle + np.arange(0.0, plan.run_strain(case.inertial), plan.start_step) / rate
     res["settle"] = None
@@ -174,8 +212,26 @@ def analyse_run(path: Path, plan, case) -> dict:
         import warnings
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # bins above the top wall: empty, NaN
-            res["profile"] = (w["y"], np.nanmean(w["velocity"][sel], axis=0), float(np.mean(w["height"][sel])))
+            h = float(np.mean(w["height"][sel]))
+            y = w["y"] if w["walls"] else w["y_fraction"] * h  # the bins follow a barostat's cell
+            res["profile"] = (y, np.nanmean(w["velocity"][sel], axis=0), h)
+        y, v, h = res["profile"]
+        res["band"] = shear_band(y / h, v, res["diameter"] / h)
     return res
+
+
+def wall_x_imbalance(data: dict, since: float) -> float:
+    """The two walls' mean x forces after `since`, summed, over their mean magnitude: zero
+    (within the flow's momentum change) when every contact's two sides are equal and
+    opposite, as for DEM; the force the free grains receive from the walls is then the
+    walls' reaction, whose work the energy ledger books."""
+    if "wall_force" not in data:
+        return float("nan")
+    sel = data["wall_time"] > since
+    if not sel.any():
+        return float("nan")
+    fx = data["wall_force"][sel, :, 0].mean(0)
+    return float(fx.sum() / (0.5 * np.abs(fx).sum())) if np.abs(fx).sum() > 0 else float("nan")
 
 
 def shear_rate(plan, case, data) -> float:

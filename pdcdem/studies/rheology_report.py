@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from . import rheology_criteria as crit
+from . import rheology_sources as src
 
 
 def _f(v, spec=".3g"):
@@ -30,15 +31,19 @@ def write_csvs(out: Path, plan, results) -> list:
                 r.get("steady_start_strain", ""), r["energy_error"]]
         vals = []
         for q in ("inertial", "mu", "phi", "coordination", "coordination_2", "sliding", "antisymmetric_over_p",
-                  "pressure", "shear_fraction"):
+                  "pressure", "shear_fraction", "wall_p_ratio", "wall_mu"):
             m, e = r["means"][q] if r["steady"] else ("", "")
             vals += [m, e]
+        band = r.get("band") or {}
+        vals += [band.get(k, "") for k in ("width", "width_d", "low", "high", "max_rate", "share")]
         rows.append(base + vals)
     head = ["run", "setup", "method", "points", "mu_p", "kappa", "target_I", "steady", "steady_from_strain",
             "energy_balance_relative_error"]
     for q in ("I", "mu", "phi", "Z", "Z_no_rattlers", "sliding_fraction", "antisymmetric_over_P", "P_bulk",
-              "bulk_shear_fraction"):
+              "bulk_shear_fraction", "top_wall_normal_stress_over_P", "wall_mu"):
         head += [q, q + "_err"]
+    head += ["band_width_over_H", "band_width_d", "band_low_y_over_H", "band_high_y_over_H", "band_max_rate",
+             "band_share_of_velocity_change"]
     write_csv(out / "rheology_points.csv", head, rows)
     names.append("rheology_points.csv")
     fits = []
@@ -140,6 +145,10 @@ def figures(out: Path, results) -> list:
             ax.plot(jj, ref, "k--", lw=1.2, label="da Cruz et al. 2005 (2D disks, mu_p = 0.4)")
             tol = crit.MU_TOLERANCE * ref if q == "mu" else crit.PHI_TOLERANCE
             ax.fill_between(jj, ref - tol, ref + tol, color="0.85", zorder=0, label="criterion's tolerance")
+            if q == "phi":
+                kk = ii[ii <= src.GDR_MIDI["phi_at"][0]]
+                ax.plot(kk, src.gdr_midi_phi(kk), "k:", lw=1.2,
+                        label="GDR MiDi 2004, plane shear (Fig. 2f: 0.85 at I ~ 0, 0.80 at I ~ 0.1)")
         ax.set_xscale("log")
         ax.set_xlabel("inertial number I (measured in the bulk)")
         ax.set_ylabel(label)
@@ -150,23 +159,29 @@ def figures(out: Path, results) -> list:
         fig.savefig(out / fname, dpi=130)
         plt.close(fig)
         names.append(fname)
-    # velocity profiles of the reference series
+    # velocity profiles: the reference series (walls) and the Lees-Edwards runs, u / V against y / H
     ref = results["reference_group"]
-    if ref is not None and series[ref]["steady_labels"]:
-        fig, ax = plt.subplots(figsize=(5.5, 4.8))
+    panels = [(g, sr) for g, sr in sorted(series.items()) if sr["steady_labels"] and
+              (g == ref or sr["case"].setup == "lees_edwards")]
+    if panels:
+        fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.8), squeeze=False)
         cmap = plt.get_cmap("viridis")
-        labs = series[ref]["steady_labels"]
-        for k, lab in enumerate(labs):
-            y, v, h = results["runs"][lab]["profile"]
-            ok = np.isfinite(v)
-            ax.plot(v[ok], y[ok] / h, "-o", ms=2.5, color=cmap(k / max(1, len(labs) - 1)),
-                    label=f"I = {results['runs'][lab]['means']['inertial'][0]:.2g}")
-        ax.plot([-0.5, 0.5], [0, 1], "k:", lw=1, label="uniform shear")
-        ax.set_xlabel("v_x / (V_top - V_bottom)")
-        ax.set_ylabel("y / H (wall lines at 0 and 1)")
-        ax.set_title(ref, fontsize=8)
-        ax.legend(fontsize=7)
-        ax.grid(alpha=0.3)
+        for ax, (g, sr) in zip(axes[0], panels):
+            labs = sr["steady_labels"]
+            for k, lab in enumerate(labs):
+                r = results["runs"][lab]
+                y, v, h = r["profile"]
+                ok = np.isfinite(v) & (y >= 0) & (y <= h)
+                band = r.get("band") or {}
+                ax.plot(v[ok], y[ok] / h, "-o", ms=2.5, color=cmap(k / max(1, len(labs) - 1)),
+                        label=f"I = {r['means']['inertial'][0]:.2g} (band {_f(band.get('width'), '.2f')} H)")
+            ax.plot([-0.5, 0.5], [0, 1], "k:", lw=1, label="uniform shear")
+            walls = sr["case"].setup == "plane_shear"
+            ax.set_xlabel("u_x / (V_top - V_bottom)" if walls else "u_x / (gamma_dot L_y)")
+            ax.set_ylabel("y / H (wall lines at 0 and 1)" if walls else "y / L_y")
+            ax.set_title(g, fontsize=8)
+            ax.legend(fontsize=6.5)
+            ax.grid(alpha=0.3)
         fig.tight_layout()
         fig.savefig(out / "velocity_profiles.png", dpi=130)
         plt.close(fig)
@@ -213,7 +228,13 @@ def summary_lines(plan, manifest, results) -> list:
             v = pub[q]
             L.append(f"- **{name} against da Cruz et al. (2005), 2D disks, mu_p = 0.4:** {v['verdict']} ({v['why']}; "
                      f"mean relative deviation {_f(100 * v['mean_relative_deviation'], '+.1f')}%).")
-    L.append("- **GDR MiDi (2004):** not judged: " + crit.REFERENCES["gdr_midi_2004"]["source"] + ".")
+    ref_s = results["series"].get(results["reference_group"]) if results["reference_group"] else None
+    gdr = (f"; our fit's phi_max = {_pm(ref_s['fit_phi']['phi_max'], ref_s['fit_phi'].error('phi_max'))}"
+           if ref_s is not None and ref_s["fit_phi"] is not None else "")
+    L.append(f"- **GDR MiDi (2004):** no criterion was fixed for it before the runs (none of its numbers had been "
+             f"found), so no verdict: its plane-shear solid fraction is 0.85 at I ~ 0 and 0.80 at I ~ 0.1 "
+             f"({src.GDR_MIDI['arxiv']}, Fig. 2f){gdr}; it gives mu_eff(I) in words only (see 'Against published 2D "
+             "results').")
     for g, s in sorted(results["series"].items()):
         f = s["fit_mu"]
         if f is not None:
@@ -241,6 +262,23 @@ def summary_lines(plan, manifest, results) -> list:
                  f"I:** {sum(c['mu']['verdict'] == 'differs' for c in le)} of {len(le)} pairs differ at 95%: "
                  + "; ".join(f"I = {c['inertial']:g}: {_f(c['mu']['difference'], '+.3f')} ± {_f(c['mu']['error'], '.3f')} "
                              f"({c['mu']['verdict']})" for c in sorted(le, key=lambda c: c["inertial"])) + ".")
+    walled = [r for r in runs.values() if r["steady"] and r["case"].setup == "plane_shear"
+              and math.isfinite(r["means"]["wall_p_ratio"][0])]
+    if walled:
+        ratio = np.array([r["means"]["wall_p_ratio"][0] for r in walled])
+        dmu = np.array([r["means"]["wall_mu"][0] - r["means"]["mu"][0] for r in walled])
+        L.append(f"- **The walls (rough: the force on their glued grains):** over the {len(walled)} steady plane-shear "
+                 f"runs the top wall's mean normal stress is {ratio.min():.3f}-{ratio.max():.3f} of the imposed P, and "
+                 f"the walls' shear over normal stress minus the bulk mu is {dmu.min():+.3f} to {dmu.max():+.3f} "
+                 f"(median {np.median(dmu):+.3f}).")
+    if ref_s is not None and ref_s["steady_labels"]:
+        parts = []
+        for lab in ref_s["steady_labels"]:
+            b = runs[lab].get("band") or {}
+            parts.append(f"I = {runs[lab]['means']['inertial'][0]:.2g}: {_f(b.get('width'), '.2f')} H "
+                         f"({_f(b.get('width_d'), '.0f')} d)")
+        L.append("- **Localisation (the band where the local shear rate exceeds half its maximum), "
+                 f"{results['reference_group']}:** " + "; ".join(parts) + ".")
     if manifest.get("unavailable"):
         L.append(f"- **Not run:** {', '.join(manifest['unavailable'])}: when their turn came the code had no Lees-Edwards "
                  "barostat (no scene key domain.barostat_pressure), so whether the walls set the answer is not tested.")
@@ -248,6 +286,11 @@ def summary_lines(plan, manifest, results) -> list:
         L.append("- **Lees-Edwards at controlled pressure:** not yet run, so whether the walls set the answer is not "
                  "tested here.")
     return L
+
+
+def ref_s_ok(results) -> bool:
+    g = results.get("reference_group")
+    return g is not None and len(results["series"][g]["steady_labels"]) > 0
 
 
 def write(out: Path, plan, manifest, results):
@@ -276,10 +319,9 @@ def write(out: Path, plan, manifest, results):
              "of the wall lines; every result is plotted against the I measured in the bulk.")
     L.append("- **Lees-Edwards at controlled pressure** (`dense_lees_edwards`, docs/model.md §14): no walls, the cell "
              "height follows P_yy = P (the barostat), the imposed rate gamma_dot = I sqrt(P/rho)/d, the start compressed "
-             "without friction to 0.80. Its I is the imposed rate at the barostat's P; its mu is the cell's tau/P. The "
-             "stress recorder's bins keep the start's height while the barostat moves the cell's, so the recorder's "
-             "absolute stresses there (the P column) and its bins' solid fraction are not the pack's: phi is not "
-             "measured without walls, and only ratios (mu, Z) are compared.")
+             "without friction to 0.80. The stress recorder's bins follow the cell's height (bin k spans "
+             "[k, k+1] L_y(t)/n, each sample over its own bin area, docs/output.md), so P, tau and phi are the "
+             "pack's; its I is the imposed rate (the cell's mean shear rate, exactly) at the bins' mean P.")
     L.append("- **Grains:** disks, radii uniform in [0.8, 1.2] × 1 cm (±20%, as the published 2D studies: monodisperse "
              "disks crystallise under shear, a ±20% spread keeps the pack amorphous), areal density 1000 kg/m², "
              "e_n = 0.8, k_t = k_n 2(1-nu)/(2-nu) with nu = 0.3.")
@@ -291,9 +333,11 @@ def write(out: Path, plan, manifest, results):
     L.append(f"- **DCDEM:** Np = 30 and 90, `dcdem.candidate_radius = '{'ds_plus_overlap'}'` (set explicitly: 'ds' "
              "collapses in dense packs, docs/model.md §12).")
     L.append(f"- **Bulk:** the bins at least {crit.BULK_DIAMETERS:g} mean diameters from both wall lines. mu = tau/P and "
-             "P from the stress recorder (kinetic + contact, docs/output.md), phi from the profiles (overlaps counted "
-             "twice, negligible at kappa >= 10²), Z per grain with wall contacts, the antisymmetric part "
-             "(sigma_xy - sigma_yx)/2 over P.")
+             "P from the stress recorder (kinetic + contact, docs/output.md), phi from the profiles with walls and from "
+             "the stress recorder's bins (which follow the cell) with Lees-Edwards (overlaps counted twice, negligible "
+             "at kappa >= 10²), Z per grain with wall contacts, the antisymmetric part (sigma_xy - sigma_yx)/2 over P. "
+             "The walls: the top wall's mean normal stress over the imposed P and the walls' |tau| / sigma_n (their "
+             "mu), from the force of the free grains on the glued ones.")
     L.append("")
     L.append("## Steady state: detected, not assumed")
     L.append("")
@@ -305,8 +349,9 @@ def write(out: Path, plan, manifest, results):
              "start is marked and enters no mean, fit or verdict. 'Energy books': the run's energy ledger's final "
              "balance error relative to the energy put in (docs/output.md).")
     L.append("")
-    L.append("| run | target I | steady | from strain | measured I | mu | phi | Z | P (N/m) | bulk shear share | energy books | wall time (s) |")
-    L.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    L.append("| run | target I | steady | from strain | measured I | mu | phi | Z | P (N/m) | bulk shear share | "
+             "top wall sigma_n / P | wall mu | energy books | wall time (s) |")
+    L.append("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for lab, r in sorted(runs.items(), key=lambda kv: (kv[1]["case"].group, kv[1]["case"].inertial)):
         wall = manifest["runs"].get(lab, {}).get("wall", float("nan"))
         if r["steady"]:
@@ -314,13 +359,15 @@ def write(out: Path, plan, manifest, results):
             L.append(f"| {lab} | {r['case'].inertial:g} | yes | {r['steady_start_strain']:.2g} | "
                      f"{_pm(*mm['inertial'], '.3g')} | {_pm(*mm['mu'])} | {_pm(*mm['phi'])} | "
                      f"{_pm(*mm['coordination'], '.2f')} | {_pm(*mm['pressure'], '.0f')} | {_pm(*mm['shear_fraction'], '.2f')} | "
+                     f"{_pm(*mm['wall_p_ratio'], '.3f')} | {_pm(*mm['wall_mu'])} | "
                      f"{_f(r['energy_error'], '+.1e')} | {wall:.0f} |")
         else:
-            L.append(f"| {lab} | {r['case'].inertial:g} | **no** | - | - | - | - | - | - | - | "
+            L.append(f"| {lab} | {r['case'].inertial:g} | **no** | - | - | - | - | - | - | - | - | - | "
                      f"{_f(r['energy_error'], '+.1e')} | {wall:.0f} |")
     for lab, f in sorted(results["failed"].items()):
         wall = manifest["runs"].get(lab, {}).get("wall", float("nan"))
-        L.append(f"| {lab} | {f['case'].inertial:g} | **failed**: {f['why']} | - | - | - | - | - | - | - | - | {wall:.0f} |")
+        L.append(f"| {lab} | {f['case'].inertial:g} | **failed**: {f['why']} | - | - | - | - | - | - | - | - | - | - | "
+                 f"{wall:.0f} |")
     L.append("")
     L.append("![steady series](steady_series.png)")
     L.append("")
@@ -348,7 +395,22 @@ def write(out: Path, plan, manifest, results):
     L.append("")
     L.append("The bulk shear share is the bulk's shear rate times the wall-line distance over the wall speed "
              "difference: 1 for uniform shear, below 1 when part of the velocity jump sits in the wall layers "
-             "(localisation, expected at small I), above 1 when the walls slip less than the bulk shears.")
+             "(localisation, expected at small I), above 1 when the walls slip less than the bulk shears. The band: "
+             "from the steady mean profile u/V against y/H (the bins between the wall lines; with Lees-Edwards u over "
+             "gamma_dot L_y against y/L_y), the local rate s = d(u/V)/d(y/H) (1 for uniform shear), and the bins "
+             "where s exceeds half its maximum; its width is the sum of their widths (`shear_band`, "
+             "`pdcdem/analysis/rheology.py`). A width near 1 H is shear across the whole cell; a narrow band is "
+             "localisation, at the height it names.")
+    L.append("")
+    L.append("| run | measured I | band width (H) | band width (d) | band from-to (y/H) | max s | share of the velocity change in the band | bulk shear share |")
+    L.append("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for lab, r in sorted(runs.items(), key=lambda kv: (kv[1]["case"].group, kv[1]["case"].inertial)):
+        if not r["steady"] or r["case"].method != "dem" or r["case"].kappa != 1e3:
+            continue
+        b = r.get("band") or {}
+        L.append(f"| {lab} | {r['means']['inertial'][0]:.3g} | {_f(b.get('width'), '.2f')} | {_f(b.get('width_d'), '.0f')} | "
+                 f"{_f(b.get('low'), '.2f')}-{_f(b.get('high'), '.2f')} | {_f(b.get('max_rate'), '.2f')} | "
+                 f"{_f(b.get('share'), '.2f')} | {_pm(*r['means']['shear_fraction'], '.2f')} |")
     L.append("")
     if "velocity_profiles.png" in figs:
         L.append("![velocity profiles](velocity_profiles.png)")
@@ -356,11 +418,18 @@ def write(out: Path, plan, manifest, results):
     L.append("## Against published 2D results")
     L.append("")
     ref = crit.REFERENCES["da_cruz_2005"]
-    L.append(f"- **{ref['cite']}:** mu = {ref['mu_min']} + {ref['b']} I, phi = {ref['phi_max']} - {ref['a']} I "
-             f"(I <= {ref['max_i']}). Source of the numbers: {ref['source']}.")
+    L.append(f"- **{ref['cite']}** ({src.DA_CRUZ['arxiv']}): mu = {ref['mu_min']} + {ref['b']} I, phi = "
+             f"{ref['phi_max']} - {ref['a']} I (I <= {ref['max_i']}), the criteria's numbers. Where each comes from, "
+             f"read in {src.ARCHIVE}: mu from {src.DA_CRUZ['mu']}; phi from {src.DA_CRUZ['phi']}; {src.DA_CRUZ['thin']}. "
+             f"(The criteria file's own note on the source, written before that archive was found: {ref['source']}.)")
     L.append(f"  Their set-up: {ref['setup']}. Ours: the plane shear above, mu_p = 0.4, kappa = 10³, a cell of "
              f"{plan.grains} grains, {plan.length_x / 0.02:.0f} d long.")
-    L.append(f"- **{crit.REFERENCES['gdr_midi_2004']['cite']}:** {crit.REFERENCES['gdr_midi_2004']['source']}.")
+    L.append(f"  **Their I is not ours:** {src.DA_CRUZ['inertial']}. The criteria compare at our I as written before "
+             "the runs; the comparison at their I is below the verdicts, for information only.")
+    L.append(f"- **GDR MiDi, On dense granular flows, Eur. Phys. J. E 14, 341 (2004)** ({src.GDR_MIDI['arxiv']}), read "
+             f"in the same archive: phi from {src.GDR_MIDI['phi']}; mu from {src.GDR_MIDI['mu']}. Not known from the "
+             f"excerpts: {src.GDR_MIDI['unknown']}. No criterion was fixed for it before the runs, so it gets no "
+             "verdict; its phi line is drawn on the phi(I) figure. (Sources " + src.SEARCHED + ".)")
     L.append("")
     L.append(f"Criteria (`pdcdem/studies/rheology_criteria.py`, fixed before the runs; last changed by commit "
              f"{cr.get('commit', '?')} {cr.get('time', '')}"
@@ -376,6 +445,17 @@ def write(out: Path, plan, manifest, results):
                         zip(v["i"], v["value"], v["reference"], v["within"]))
         L.append(f"| {q} | {v['verdict']} | {v['why']} | {pts or '-'} |")
     L.append("")
+    if ref_s_ok(results):
+        from .rheology import MEAN_R, R_MAX, R_MIN
+        fac = src.da_cruz_i_factor(MEAN_R, R_MIN, R_MAX)
+        s_ = results["series"][results["reference_group"]]
+        keep = np.isfinite(s_["inertial"]) & (s_["inertial"] * fac <= crit.REFERENCE_MAX_I)
+        if keep.any():
+            pts = "; ".join(f"{i:.3g} (theirs {i * fac:.3g}): mu {m:.3f} vs {crit.da_cruz_mu(i * fac):.3f}, "
+                            f"phi {p:.3f} vs {crit.da_cruz_phi(i * fac):.3f}"
+                            for i, m, p in zip(s_["inertial"][keep], s_["mu"][keep], s_["phi"][keep]))
+            L.append(f"At their I (ours times {fac:.3f}, for our radii), for information (not a verdict): {pts}.")
+            L.append("")
     L.append("## DEM against DCDEM, stiffness, set-ups")
     L.append("")
     L.append(f"Differences of steady means at the same target I, a - b, with error bars sqrt(e_a² + e_b²) from the block "
@@ -399,6 +479,28 @@ def write(out: Path, plan, manifest, results):
         L.append("")
         L.append("![antisymmetric part](antisymmetric_of_I.png)")
         L.append("")
+    L.append("## Energy books")
+    L.append("")
+    L.append("Per run, the energy ledger's final balance error over the energy put in (docs/output.md), and the walls' "
+             "x forces after the settling time, summed, over their mean magnitude (the force on the glued grains: "
+             "zero within the flow's momentum change when each contact's two sides are equal and opposite). The books "
+             "count the walls' work from the force on the glued grains and the spring energy as the DCDEM points' "
+             "alpha-weighted mean (the ledger's definition); for DCDEM neither closes the books (docs/output.md).")
+    L.append("")
+    L.append("| method | runs | balance error / energy in (min, median, max) | walls' x-force sum / mean magnitude (min, median, max) |")
+    L.append("| --- | --- | --- | --- |")
+    by = {}
+    for lab, r in runs.items():
+        c = r["case"]
+        by.setdefault("DEM" if c.method == "dem" else f"DCDEM Np={c.points}", []).append(r)
+    for k, rs in sorted(by.items()):
+        e = np.array([r["energy_error"] for r in rs], float)
+        w = np.array([r.get("wall_x_imbalance", float("nan")) for r in rs], float)
+        w = w[np.isfinite(w)]
+        fmt = lambda a, spec: (f"{np.min(a):{spec}}, {np.median(a):{spec}}, {np.max(a):{spec}}"  # noqa: E731
+                               if len(a) else "-")
+        L.append(f"| {k} | {len(rs)} | {fmt(e[np.isfinite(e)], '+.3f')} | {fmt(w, '+.3f')} |")
+    L.append("")
     L.append("## Compute")
     L.append("")
     from .rheology import planned_cpu, planned_wall
