@@ -162,6 +162,24 @@ def test_the_full_plan_spans_the_inertial_numbers_frictions_and_stiffnesses_aske
     assert inertial_number(rate, 2 * study.MEAN_R, study.RHO, c.pressure) == pytest.approx(c.inertial)
 
 
+# ---------------------------------------------------------------------- shear band
+def test_the_shear_band_is_the_cell_for_uniform_shear_and_the_localised_layer_otherwise():
+    """Uniform shear: the band is the whole cell (width 1 H), s = 1. A profile that carries its
+    velocity change near the bottom, u/V = tanh((y/H - 0.15) / 0.05) / 2: the band is where
+    sech^2 > 1/2, 2 atanh(1/sqrt 2) 0.05 = 0.088 H wide (within a bin, 0.025 H), about
+    y/H = 0.15, and holds tanh(0.881) = 71% of the change."""
+    from pdcdem.analysis.rheology import shear_band
+    y = (np.arange(40) + 0.5) / 40
+    b = shear_band(y, y - 0.5, 1 / 20)
+    assert b["width"] == pytest.approx(1.0) and b["max_rate"] == pytest.approx(1.0)
+    assert b["width_d"] == pytest.approx(20.0) and b["share"] == pytest.approx(1.0)
+    u = 0.5 * np.tanh((y - 0.15) / 0.05)
+    b = shear_band(y, u, 1 / 20)
+    assert b["width"] == pytest.approx(2 * math.atanh(math.sqrt(0.5)) * 0.05, abs=0.025)
+    assert 0.1 < b["low"] < b["high"] < 0.2 and b["share"] == pytest.approx(math.tanh(0.881), abs=0.1)
+    assert np.isnan(shear_band(y[:2], u[:2], 0.05)["width"])
+
+
 # ------------------------------------------------------------------------- end to end
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
@@ -189,8 +207,10 @@ def test_quick_study_writes_a_report_with_a_summary_first(quick):
 def test_quick_study_numbers_are_finite_and_physical(quick):
     """Ranges for a dense 2D frictional flow at I = 0.1-0.3 under P = 500 N/m: 0.05 < mu < 1,
     0.5 < phi < 0.9 (random close packing of disks ~0.84 is the top), 0 < Z < 6, the measured I
-    within a factor 3 of the target, the bulk pressure within a factor 3 of the load, the
-    antisymmetric part a small fraction of P."""
+    within a factor 3 of the target, the bulk pressure within a factor 3 of the load (the
+    barostat's cell, whose bins follow its height: within 20% of it), the antisymmetric part a
+    small fraction of P; with walls, the top wall's normal stress within 20% of the load and the
+    walls' mu within 0.1 of the bulk's."""
     folder, _ = quick
     rows = list(csv.DictReader(open(folder / "rheology_points.csv")))
     assert len(rows) == len(study.PLANS["quick"].cases)
@@ -198,13 +218,18 @@ def test_quick_study_numbers_are_finite_and_physical(quick):
     assert steady_rows, "no quick run reached a steady state"
     assert {r["setup"] for r in steady_rows} == {"plane_shear", "lees_edwards"}, "a set-up never reached steady"
     for r in steady_rows:
-        walls = r["setup"] == "plane_shear"  # without walls phi is not measured (the barostat moves the cell)
-        keys = ("I", "mu", "Z", "P_bulk", "antisymmetric_over_P", "mu_err") + (("phi", "phi_err") if walls else ())
+        walls = r["setup"] == "plane_shear"
+        keys = ("I", "mu", "Z", "P_bulk", "antisymmetric_over_P", "mu_err", "phi", "phi_err") + (
+            ("top_wall_normal_stress_over_P", "wall_mu") if walls else ())
         v = {k: float(r[k]) for k in keys}
         assert all(math.isfinite(x) for x in v.values()), r
         assert 0.05 < v["mu"] < 1.0 and 0.0 < v["Z"] < 6.0 and v["mu_err"] > 0, r
         assert float(r["target_I"]) / 3 < v["I"] < 3 * float(r["target_I"]), r
         assert 500.0 / 3 < v["P_bulk"] < 3 * 500.0, r
         assert abs(v["antisymmetric_over_P"]) < 0.2, r
+        assert 0.5 < v["phi"] < 0.9 and v["phi_err"] > 0, r
         if walls:
-            assert 0.5 < v["phi"] < 0.9 and v["phi_err"] > 0, r
+            assert 0.8 < v["top_wall_normal_stress_over_P"] < 1.2, r
+            assert abs(v["wall_mu"] - v["mu"]) < 0.1, r
+        else:
+            assert 0.8 * 500.0 < v["P_bulk"] < 1.2 * 500.0, r

@@ -69,8 +69,11 @@ def read(path: Path) -> dict:
             out["wall_normal"] = w["normal_stress/value"][()]
             out["wall_shear"] = w["shear_stress/value"][()]
             out["wall_force"] = w["force/value"][()]
+            out["wall_force_free"] = w["force_free_side/value"][()] if "force_free_side" in w else None
+            out["wall_vy"] = w["velocity_y/value"][()]
         e = f["observables/energy"].attrs if "observables/energy" in f else {}
         out["energy_error"] = float(e.get("relative_error", float("nan")))
+        out["energy_scale"] = float(e.get("scale", float("nan")))
         out["scene"] = tomllib.loads(f["parameters"].attrs["scene_toml"])
     return out
 
@@ -181,6 +184,7 @@ def analyse_run(path: Path, plan, case) -> dict:
     t_settle = settle_time(plan, case)
     res["settle_time"] = t_settle
     res["wall_x_imbalance"] = wall_x_imbalance(data, t_settle)
+    res["wall_sides_work"] = wall_sides_work(data)
     res["strain"] = (t - t_settle) * rate  # strain of shear after the settling time (the walls move from t = 0)
     starts = t_settle + np.arange(0.0, plan.run_strain(case.inertial), plan.start_step) / rate
     res["settle"] = None
@@ -232,6 +236,20 @@ def wall_x_imbalance(data: dict, since: float) -> float:
         return float("nan")
     fx = data["wall_force"][sel, :, 0].mean(0)
     return float(fx.sum() / (0.5 * np.abs(fx).sum())) if np.abs(fx).sum() > 0 else float("nan")
+
+
+def wall_sides_work(data: dict) -> float:
+    """The work the energy ledger's wall term misses when a contact's two sides differ: the
+    ledger books the walls' work from the force on the glued grains, F_glued . v_wall, the free
+    grains receive minus force_free_side; the difference (F_glued - F_free_side) . v_wall,
+    its mean over the samples times the run's duration, over the ledger's energy scale (the
+    relative error's denominator). NaN without the free side (DEM: zero)."""
+    if data.get("wall_force_free") is None or not math.isfinite(data.get("energy_scale", float("nan"))):
+        return float("nan")
+    diff = data["wall_force"] - data["wall_force_free"]  # (samples, walls, 2)
+    power = diff[:, :, 0] * data["wall_vx"] + diff[:, :, 1] * data["wall_vy"]
+    t = data["wall_time"]
+    return float(power.sum(1).mean() * t[-1] / data["energy_scale"])
 
 
 def shear_rate(plan, case, data) -> float:

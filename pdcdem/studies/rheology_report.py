@@ -485,10 +485,15 @@ def write(out: Path, plan, manifest, results):
              "x forces after the settling time, summed, over their mean magnitude (the force on the glued grains: "
              "zero within the flow's momentum change when each contact's two sides are equal and opposite). The books "
              "count the walls' work from the force on the glued grains and the spring energy as the DCDEM points' "
-             "alpha-weighted mean (the ledger's definition); for DCDEM neither closes the books (docs/output.md).")
+             "alpha-weighted mean (the ledger's definition); for DCDEM neither closes the books (docs/output.md). "
+             "The walls' two sides: the free grains receive the force of their own side of each wall contact, which "
+             "for DCDEM is not minus the glued grains' side; the work the books miss through that, "
+             "(F_glued - F_free side) . v_wall integrated over the run (the mean over the stress samples times the "
+             "duration), is given over the same energy scale as the balance error, so the two columns compare "
+             "directly (files without the free side: '-').")
     L.append("")
-    L.append("| method | runs | balance error / energy in (min, median, max) | walls' x-force sum / mean magnitude (min, median, max) |")
-    L.append("| --- | --- | --- | --- |")
+    L.append("| method | runs | balance error / energy in (min, median, max) | walls' two-side work / energy in (min, median, max) | walls' x-force sum / mean magnitude (min, median, max) |")
+    L.append("| --- | --- | --- | --- | --- |")
     by = {}
     for lab, r in runs.items():
         c = r["case"]
@@ -497,9 +502,11 @@ def write(out: Path, plan, manifest, results):
         e = np.array([r["energy_error"] for r in rs], float)
         w = np.array([r.get("wall_x_imbalance", float("nan")) for r in rs], float)
         w = w[np.isfinite(w)]
+        sides = np.array([r.get("wall_sides_work", float("nan")) for r in rs], float)
+        sides = sides[np.isfinite(sides)]
         fmt = lambda a, spec: (f"{np.min(a):{spec}}, {np.median(a):{spec}}, {np.max(a):{spec}}"  # noqa: E731
                                if len(a) else "-")
-        L.append(f"| {k} | {len(rs)} | {fmt(e[np.isfinite(e)], '+.3f')} | {fmt(w, '+.3f')} |")
+        L.append(f"| {k} | {len(rs)} | {fmt(e[np.isfinite(e)], '+.3f')} | {fmt(sides, '+.3f')} | {fmt(w, '+.3f')} |")
     L.append("")
     L.append("## Compute")
     L.append("")
