@@ -266,9 +266,13 @@ def summary_lines(plan, manifest, results) -> list:
               and math.isfinite(r["means"]["wall_p_ratio"][0])]
     if walled:
         ratio = np.array([r["means"]["wall_p_ratio"][0] for r in walled])
+        ratio_e = np.array([r["means"]["wall_p_ratio"][1] for r in walled])
         dmu = np.array([r["means"]["wall_mu"][0] - r["means"]["mu"][0] for r in walled])
+        w = 1.0 / np.where(ratio_e > 0, ratio_e, np.inf) ** 2
+        pooled = (f" (weighted mean {np.sum(w * ratio) / w.sum():.3f} ± {w.sum() ** -0.5:.3f}, from the runs' "
+                  "block-average error bars)" if w.sum() > 0 else "")
         L.append(f"- **The walls (rough: the force on their glued grains):** over the {len(walled)} steady plane-shear "
-                 f"runs the top wall's mean normal stress is {ratio.min():.3f}-{ratio.max():.3f} of the imposed P, and "
+                 f"runs the top wall's mean normal stress is {ratio.min():.3f}-{ratio.max():.3f} of the imposed P{pooled}, and "
                  f"the walls' shear over normal stress minus the bulk mu is {dmu.min():+.3f} to {dmu.max():+.3f} "
                  f"(median {np.median(dmu):+.3f}).")
     if ref_s is not None and ref_s["steady_labels"]:
@@ -519,6 +523,15 @@ def write(out: Path, plan, manifest, results):
              f"{manifest.get('parallel', 2)} at a time, one rank each; elapsed {manifest.get('elapsed', float('nan')):.0f} s. "
              f"Machine: {m.get('cores')} cores, {m.get('cpu')}, load average {_f(m.get('load_average'), '.1f')} at the "
              f"start (other jobs shared the cores), commit {m.get('commit')}.")
+    done = [c for c in plan.cases if c.label in manifest["runs"]]
+    planned_done = sum(planned_cpu(plan, c) for c in done)
+    if planned_done > 0 and walls:
+        ratio = sum(manifest["runs"][c.label]["wall"] for c in done) / planned_done
+        L.append(f"- Measured against planned: these runs took {ratio:.1f}x their planned CPU time in wall time (one "
+                 f"rank each, {manifest.get('parallel', 2)} at a time, on the shared machine); at that rate the whole "
+                 f"plan would take about {planned_wall(plan) * ratio / 60:.0f} min on 2 cores"
+                 + (" (an estimate: the study was not run to its end)" if "finished" not in manifest
+                    or len(done) < len(plan.cases) else "") + ".")
     missing = [c.label for c in plan.cases if c.label not in manifest["runs"]]
     if missing:
         L.append(f"- **Not run** ({len(missing)} of the plan's {len(plan.cases)}): " + ", ".join(missing) + ".")
