@@ -212,8 +212,8 @@ def wall_stresses(log: np.ndarray, lines: np.ndarray, length_x: float, rough: tu
     force = wall_forces(log, len(lines), rough)
     side = lines[:, 1]
     return {"normal_stress": -side * force[:, 1] / length_x, "shear_stress": side * force[:, 0] / length_x,
-            "force": force, "force_free_side": wall_forces(log, len(lines), rough, free_side=True), "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy(),
-            "velocity_y": lines[:, 3].copy()}
+            "force": force, "force_free_side": wall_forces(log, len(lines), rough, free_side=True),
+            "height": lines[:, 0].copy(), "velocity_x": lines[:, 2].copy(), "velocity_y": lines[:, 3].copy()}
 
 
 class StressAccumulator:

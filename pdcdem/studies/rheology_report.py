@@ -283,6 +283,24 @@ def summary_lines(plan, manifest, results) -> list:
                          f"({_f(b.get('width_d'), '.0f')} d)")
         L.append("- **Localisation (the band where the local shear rate exceeds half its maximum), "
                  f"{results['reference_group']}:** " + "; ".join(parts) + ".")
+    books = {}
+    for r in runs.values():
+        c = r["case"]
+        books.setdefault("DEM" if c.method == "dem" else f"DCDEM Np={c.points}", []).append(r)
+    if any(k != "DEM" for k in books):
+        parts = []
+        for k, rs in sorted(books.items()):
+            e = np.array([r["energy_error"] for r in rs], float)
+            sides = np.array([r.get("wall_sides_work", float("nan")) for r in rs], float)
+            part = f"{k}: {_f(float(np.nanmedian(e)), '+.3f')} (median of {len(rs)})"
+            if np.isfinite(sides).any() and k != "DEM":
+                part += f", of which the walls' two sides {_f(float(np.nanmedian(sides)), '+.3f')}"
+            parts.append(part)
+        L.append("- **Energy books (balance error over the energy put in):** " + "; ".join(parts)
+                 + ". For DCDEM the pair force is not the gradient of the spring energy the books count, and a "
+                 "contact's two sides are not equal and opposite (the ledger's definition, docs/output.md); the part "
+                 "of the error that goes through the walls' two sides is measured per run (see 'Energy books'), the "
+                 "rest is in the grain-grain contacts.")
     if manifest.get("unavailable"):
         L.append(f"- **Not run:** {', '.join(manifest['unavailable'])}: when their turn came the code had no Lees-Edwards "
                  "barostat (no scene key domain.barostat_pressure), so whether the walls set the answer is not tested.")
