@@ -494,17 +494,27 @@ def test_search_bound_keeps_every_overlapping_point_pair_in_order(measure):
         got = kernel_point_pairs(pos, r, angle, points, n_p, reach, measure)
         assert sorted(got) == sorted(brute), (seed, n_p, overlap / r.min())
         if brute:
-            # the order without the bound: A's points from the reach's arc start, B's from its window's
+            # the search without the bound: the reach's arc and window, every candidate kept
             psi = half_arc(r[0], d, r[1] + reach)
-            k_lo, _ = arc_range(math.atan2(pos[1, 1] - pos[0, 1], pos[1, 0] - pos[0, 0]), psi, angle[0], n_p)
+            k_lo, k_hi = arc_range(math.atan2(pos[1, 1] - pos[0, 1], pos[1, 0] - pos[0, 0]), psi, angle[0], n_p)
             w_lo, w_hi = partner_window(d, *(pos[0] - pos[1]), r[0], r[1], angle[1], reach, n_p)
-            start = w_lo if w_hi >= w_lo else 0
-            assert got == sorted(brute, key=lambda p: ((p[0] - k_lo) % n_p, (p[1] - start) % n_p)), seed
+            plain_pairs, out = [], np.empty(n_p, np.int64)
+            for k in range(k_lo, k_hi + 1):
+                i = k % n_p
+                rix, riy = points[0, i]
+                args = (measure, pos[0, 0], pos[0, 1], 1 / r[0])
+                m = partners_in_window(points, rix, riy, 1, w_lo, w_hi, reach, out, *args, pos[1, 0], pos[1, 1],
+                                       1 / r[1], np.inf)
+                if m < 0:
+                    m = partners_on_arc(points, rix, riy, 1, pos[1, 0], pos[1, 1], r[1], angle[1], reach, out, *args,
+                                        1 / r[1], np.inf)
+                plain_pairs += [(i, int(j)) for j in out[:m] if overlap_of(points, pos, i, int(j), measure) > 0.0]
+            assert got == plain_pairs, seed
             overlapping += 1
             found, k0, k1, v0, v1, _ = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0], r[1], angle[0],
                                                       angle[1], d, reach, measure, n_p)
             searched += (k1 - k0 + 1) * max(v1 - v0 + 1, 1)
-            plain += (2 * psi / (2 * np.pi / n_p) + 1) * max(w_hi - w_lo + 1, 1)
+            plain += (k_hi - k_lo + 1) * max(w_hi - w_lo + 1, 1)
     assert overlapping > 120
     assert searched < plain  # the bound narrows the search
 
