@@ -108,8 +108,10 @@ def _windows(data: dict) -> dict:
             normal, shear = data["wall_normal"][sel], data["wall_shear"][sel]
             p_wall = float(data["scene"]["domain"]["wall_pressure"])
             wall_p_ratio = float(normal[:, 1].mean()) / p_wall
-            # both walls' |tau| / sigma_n (their shear stresses have opposite signs in the walls' convention)
-            wall_mu = float(np.mean(np.abs(shear.mean(0)) / normal.mean(0))) if len(normal) else float("nan")
+            # both walls' |tau| over their sigma_n, pooled (their shear stresses have opposite signs in the
+            # walls' convention; in a collisional window one wall can go untouched: 0 / 0 only if both do)
+            load = float(normal.mean(0).sum()) if len(normal) else 0.0
+            wall_mu = float(np.abs(shear.mean(0)).sum()) / load if load > 0 else float("nan")
         else:  # Lees-Edwards: every bin is bulk
             top, bottom = float(edges[-1]), float(edges[0])
             dv = float("nan")
@@ -207,8 +209,14 @@ def analyse_run(path: Path, plan, case) -> dict:
         res["means"] = {}
         for q in QUANTITIES:
             x = w[q]
-            if np.isfinite(x[t >= start]).all():
-                dr = steady.drift(t, x, start, crit.STEADY_BLOCKS)
+            keep = t >= start
+            if q in ("wall_p_ratio", "wall_mu"):  # a window without wall contacts carries no wall value
+                keep = keep & np.isfinite(x)
+                usable = np.count_nonzero(keep) >= crit.STEADY_BLOCKS
+            else:
+                usable = bool(np.isfinite(x[keep]).all())
+            if usable:
+                dr = steady.drift(t[keep], x[keep], start, crit.STEADY_BLOCKS)
                 res["means"][q] = (dr.mean, dr.error)
             else:
                 res["means"][q] = (float("nan"), float("nan"))
