@@ -548,7 +548,9 @@ def _seam_case(where: str):
 def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> dict:
     """Median step time with the guard and with a stub that only reduces the statistics and
     the rebuild test's displacement (what a step needs without any check), in interleaved
-    rounds on the same run."""
+    rounds on the same run. On the step path (compiled_loop=False) on every rank count: on one
+    rank the compiled loop folds the guard's pass into the correcting kick, where neither the
+    guard nor the stub is a separate call to time."""
     from mpi4py import MPI
 
     from ..physics.bundles import STATS_SIZE
@@ -557,7 +559,7 @@ def guard_timing(name: str, comm=None, n_steps: int = 400, rounds: int = 5) -> d
     method = "dcdem" if "dcdem" in name else "dem"
     base = "shear_cell" if "shear" in name else "normal_impact"
     keys = dict(scene__method=method, time__t_end=1e3)
-    sim = Simulation(scene(base, **keys), comm)
+    sim = Simulation(scene(base, **keys), comm, compiled_loop=False)
     sim.run(20, progress=False)  # compile
     real = sim.guard.check
 
@@ -936,7 +938,9 @@ def write_report(res: dict, out: Path, command: str, elapsed: float):
              "last pass over the grains, and on 2 ranks one reduction carries them with the statistics and the "
              "rebuild test's displacement) against a stub that only reduces the statistics and the displacement "
              "(what a step needs without checks). The energy ledger keeps its own running sums and reduces them "
-             "at its rows only. Median of interleaved rounds.\n\n"
+             "at its rows only. Median of interleaved rounds, on the step path (`compiled_loop=False`): one "
+             "rank's runs otherwise take the compiled loop, where the guard's pass is the correcting kick's "
+             "own (physics/steploop.py) and has no call of its own to time.\n\n"
              "| case | ranks | step with guard [us] | step with stub [us] | guard call [us] | guard overhead | "
              "step without ledger [us] | ledger overhead |\n| --- | --- | --- | --- | --- | --- | --- | --- |\n")
     for g in res["guard"]:
