@@ -67,6 +67,15 @@ def share_out(new, a, first, total):
 
 
 @njit(inline="always")
+def holds(new, a, partner, point):
+    """Whether grain a's new list has a spring with (partner, point)."""
+    for r in range(new.count[a]):
+        if new.partner[a, r] == partner and new.point[a, r] == point:
+            return True
+    return False
+
+
+@njit(inline="always")
 def note_dropped(a, old, new, walls, law, energy):
     """Energy ledger: the stored energy of grain a's springs in the old lists that its new
     list no longer holds (contacts that ended this step, their energy lost with them), into
@@ -80,12 +89,7 @@ def note_dropped(a, old, new, walls, law, energy):
         partner, point = old.partner[a, s], old.point[a, s]
         if (partner < 0) != walls:
             continue
-        kept = False
-        for r in range(new.count[a]):
-            if new.partner[a, r] == partner and new.point[a, r] == point:
-                kept = True
-                break
-        if not kept:
+        if not holds(new, a, partner, point):
             share = 1.0 if walls else 0.5
             exact_add(energy, EN_SPRINGS_DROPPED, share * old.weight[a, s] * tangential_energy(law, old.xi[a, s]))
 
@@ -100,10 +104,5 @@ def note_dropped_kept(a, old, new, kept, law, energy):
         partner, point = old.partner[a, s], old.point[a, s]
         if partner < 0 or (s < 64 and (kept >> s) & 1):
             continue
-        found = False
-        for r in range(new.count[a]):
-            if new.partner[a, r] == partner and new.point[a, r] == point:
-                found = True
-                break
-        if not found:
+        if not holds(new, a, partner, point):
             exact_add(energy, EN_SPRINGS_DROPPED, 0.5 * old.weight[a, s] * tangential_energy(law, old.xi[a, s]))
