@@ -35,3 +35,16 @@ def run_impact(name="normal_impact", comm=MPI.COMM_SELF, tail=0.3, **keys):
     sim.add_recorder(rec)
     sim.run()
     return sim, rec
+
+
+class FakeComm:
+    """Rank and size only: enough for the decomposition's checks made before any message."""
+
+    def __init__(self, rank, size):
+        self.rank, self.size = rank, size
+
+    def Get_rank(self):
+        return self.rank
+
+    def Get_size(self):
+        return self.size

@@ -12,20 +12,9 @@ import pytest
 
 from pdcdem.parallel.strips import Box, DecompositionError, Strips, largest_strip_count
 
+from helpers import FakeComm
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-class FakeComm:
-    """Rank and size only: the decomposition is refused before any message."""
-
-    def __init__(self, rank, size):
-        self.rank, self.size = rank, size
-
-    def Get_rank(self):
-        return self.rank
-
-    def Get_size(self):
-        return self.size
 
 
 @pytest.mark.parametrize("boundary", ["walls", "lees_edwards"])

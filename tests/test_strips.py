@@ -14,20 +14,9 @@ from pdcdem.parallel.rows import STATE_WIDTH, pack_state, strip_of, x_images
 from pdcdem.parallel.strips import Box, DecompositionError, Strips, balanced_edges
 from pdcdem.state import Grains, Halo
 
+from helpers import FakeComm
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-class FakeComm:
-    """Rank and size only: enough for the geometry checks made before any message."""
-
-    def __init__(self, rank, size):
-        self.rank, self.size = rank, size
-
-    def Get_rank(self):
-        return self.rank
-
-    def Get_size(self):
-        return self.size
 
 
 WALLS = Box(1.0, 1.0, True, "walls")
