@@ -878,7 +878,7 @@ def main(argv=None) -> int:
             check = [check_agreement(py, lmp, n_check, folder, steps, CHECK_EVERY, extra)
                      for extra in ((), ("contact.mu=0.0",))]
             for c in check:
-                say(f"agreement N={n_check}, mu={c['mu']:g}: " + agreement_verdict(c))
+                say("agreement: " + agreement_verdict(c))  # (the verdict names mu and N)
         loads.append(_load())
 
         # every case (pdcdem and LAMMPS) once per round, the rounds one after the other: a slow
