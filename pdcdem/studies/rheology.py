@@ -40,6 +40,12 @@ R_MIN, R_MAX = 0.008, 0.012
 MEAN_R = 0.5 * (R_MIN + R_MAX)
 MEAN_AREA = math.pi * (MEAN_R ** 2 + (R_MAX - R_MIN) ** 2 / 12.0)  # <pi R^2>, R uniform
 CANDIDATE = "ds_plus_overlap"  # DCDEM's partner search keeps deep contacts (docs/model.md §12)
+# The overlap guard of the soft series (kappa < 1e3). At kappa = 1e2 the mean overlap is d/100,
+# but the top wall's landing and the strong force chains press single contacts past the default
+# 0.2 R (measured, DEM at I = 0.3: 0.305 R at t = 0.17 s; at I = 0.026: 0.2 R at 2.5 s, in the
+# steady flow), so with the default every run of the series stopped and it showed nothing. The
+# series is there to show where the rigid limit fails, so it runs with the guard at 0.5 R.
+SOFT_GUARD = 0.5
 SEED = 3
 
 
@@ -186,6 +192,8 @@ def plane_shear(plan: Plan, case: Case) -> dict:
          "output.profile_window": plan.window / rate, "output.snapshot_every": t_end / 2, "output.progress": False}
     if case.method == "dcdem":
         o |= {"dcdem.points": case.points, "dcdem.candidate_radius": CANDIDATE}
+    if case.kappa < 1e3:
+        o["guards.max_overlap_fraction"] = SOFT_GUARD
     return o
 
 
@@ -204,6 +212,8 @@ def lees_edwards(plan: Plan, case: Case) -> dict:
          "output.snapshot_every": t_end / 2, "output.progress": False}
     if case.method == "dcdem":
         o |= {"dcdem.points": case.points, "dcdem.candidate_radius": CANDIDATE}
+    if case.kappa < 1e3:
+        o["guards.max_overlap_fraction"] = SOFT_GUARD
     return o
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from . import rheology_criteria as crit
 from . import rheology_sources as src
+from .rheology import SOFT_GUARD
 
 
 def _f(v, spec=".3g"):
@@ -350,7 +351,8 @@ def write(out: Path, plan, manifest, results):
     L.append("- **Stiffness:** the paper's k_n = 0.5 MN/m in every run; the stiffness number kappa = k_n / P (2D: both "
              "N/m; the mean overlap is about d / kappa) is set by the pressure: kappa = 10³ (P = 500 N/m, the rigid "
              "limit's threshold) for the sweeps, 10⁴ (P = 50 N/m) to check that the rigid limit holds, 10² "
-             "(P = 5 kN/m) to see where it does not.")
+             f"(P = 5 kN/m) to see where it does not (with the overlap guard at {SOFT_GUARD:g} R instead of 0.2 R: "
+             "the wall's landing and the strong chains press single contacts past 0.2 R at this stiffness).")
     L.append("- **Friction:** mu_p = 0.4 (the usual published value, da Cruz et al.) and 0.5 (the paper's).")
     L.append(f"- **DCDEM:** Np = 30 and 90, `dcdem.candidate_radius = '{'ds_plus_overlap'}'` (set explicitly: 'ds' "
              "collapses in dense packs, docs/model.md §12).")
