@@ -201,18 +201,21 @@ def book(books, out, motion, trace, force, torque, k, s, rows):
     return rows
 
 
-# ---- the entry points, one per force kernel: dem_steps here, dem_walls_steps in
-# steploop_walls.py, dcdem_steps and dcdem_walls_steps in steploop_dcdem.py (numba compiles,
-# and a scene imports, only its own kernel's: a loop that took the kernel as an argument
-# would not be cached). Each runs up to n steps and returns
-# (steps done, the predicted displacement for the next rebuild test, alarm, rows taken, and
-# whether the step after those is drifted and waits for its list build).
+# ---- the step body and its entry points. The body is one function, inlined into each entry
+# point with the scene's force call as a compile-time argument (a global kernel passed inside
+# compiled code, so numba types it as that one function). Each entry point is cached and
+# names only its own kernel: dem_steps here, dem_walls_steps in steploop_walls.py, dcdem_steps
+# and dcdem_walls_steps in steploop_dcdem.py (a scene imports and compiles only its own; an
+# entry point that took the kernel as a Python argument would not be cached). `args` is the
+# force call's own bundles, passed through. Each runs up to n steps and returns (steps done,
+# the predicted displacement for the next rebuild test, alarm, rows taken, and whether the step
+# after those is drifted and waits for its list build).
 # forces: ((force, torque), (force, torque)), the two pairs velocity Verlet swaps each step
 # (semi-implicit Euler uses the first); hists: two History tuples, swapped each step as
 # forces.py swaps the spring lists; buf: the guard's buffer.
 
-@njit(cache=True)
-def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, lists, law):
+@njit(inline="always")
+def steps(force_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace, args):
     plan, motion, images, out, books = Plan(*plan), Motion(*motion), Images(*images), Outputs(*out), Books(*books)
     done, alarm, taken = 0, 0, 0
     for k in range(n):
@@ -223,7 +226,7 @@ def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, tr
             if drift(plan, motion, images, f_old, t_old, moved, s):
                 return done, moved, alarm, taken, True
         begin_forces(out)
-        dem_forces(rows, lists, law, old, new, plan.dt, sums_of(f_new, t_new, out))
+        force_call(args, old, new, plan.dt, sums_of(f_new, t_new, out))
         take_seam(plan, books, out, k)
         alarm, moved2 = finish(plan, motion, out, f_new, t_new, f_old, t_old, buf)
         moved = math.sqrt(moved2)
@@ -232,3 +235,14 @@ def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, tr
             break
         taken = book(books, out, motion, trace, f_new, t_new, k, s, taken)
     return done, moved, alarm, taken, False
+
+
+@njit(inline="always")
+def dem_call(args, old, new, dt, sums):
+    rows, lists, law = args
+    dem_forces(rows, lists, law, old, new, dt, sums)
+
+
+@njit(cache=True)
+def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, lists, law):
+    return steps(dem_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace, (rows, lists, law))
