@@ -107,6 +107,7 @@ def test_checkpoint_restores_the_pressure_wall_bit_for_bit(tmp_path):
     again.ledger.restore(ck.recorders["energy"])
     assert (again.boundary.y, again.boundary.v) == at_checkpoint
     again.run(700)
+    assert sim.loop.steps > 1500 and again.loop.steps > 500  # (both runs in the compiled step loop)
     got = again.global_rows(fields)
     assert (again.boundary.y, again.boundary.v) == (sim.boundary.y, sim.boundary.v)
     assert np.array_equal(again.boundary.force, sim.boundary.force)

@@ -27,12 +27,15 @@ from ..physics import steploop as kernels
 from ..parallel.rows import STATE_WIDTH
 from ..physics.bundles import STATS_SIZE
 from ..physics.ledger import ENERGY_TERMS
+from ..physics.wall_motion import CONST_SIZE, STATE_SIZE
+from .walls import Boundary
 
 # steps per call at most, and about the wall time per call at most: between calls Python
 # sees a stop signal (SIGTERM) and draws the progress bar
 CHUNK = 4096
 CALL_SECONDS = 0.2
 _NO_TRACE = np.zeros((0, 0, kernels.TRACE_WIDTH))
+_NO_ROWS = np.zeros(0, np.int64)
 
 
 class StepLoop:
@@ -61,8 +64,8 @@ class StepLoop:
     def _why_not(sim) -> str | None:
         if sim.strips.size > 1:
             return "several ranks: the halo exchange and the guard's reduction are every step"
-        if sim.boundary is not None:
-            return "a pressure-controlled wall or rough walls: operations/walls.py moves the wall every step"
+        if sim.boundary is not None and not isinstance(sim.boundary, Boundary):
+            return "a barostat: it rescales the cell from the contact log of every step"
         if sim.fault is not None:
             return "a test fault: it acts between the drift and the forces"
         return None
@@ -97,12 +100,18 @@ class StepLoop:
         none = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, STATE_WIDTH)), 0)
         images = (asm.pos, asm.vel, asm.angle, asm.spin, *links.get(-1, none), *links.get(1, none),
                   plan.image_src, plan.image_shift, len(asm) - len(plan.image_src))
+        b = sim.boundary
+        if b is None:  # (the bundle's types are the same with or without it: one compiled loop)
+            wall = (False, False, False, np.zeros(STATE_SIZE), np.zeros(CONST_SIZE), sim.walls, _NO_ROWS, _NO_ROWS,
+                    _NO_ROWS, np.zeros((0, 2)))
+        else:  # the rows of the wall grains, fixed between builds, as Boundary finds them
+            wall = (True, b.pressure, b.rough, b.motion, b.const, sim.walls, *b.rough_rows(g), b.top_rows(g), b.force)
         surface = None
         if sim.dcdem:  # its `placed` flags are cleared by the loop at each step
             table_c, table_s = f.point_table
             surface = (asm.points, table_c, table_s, np.zeros(len(asm), np.uint8), f.weight_exponent, f.measure,
                        f.candidate)
-        self._fixed_for, self._fixed_bundles = asm, (motion, images, surface)
+        self._fixed_for, self._fixed_bundles = asm, (motion, images, wall, surface)
         return self._fixed_bundles
 
     def run(self, m: int) -> int:
@@ -162,7 +171,7 @@ class StepLoop:
                 f.gravity is not None, float(gravity[0]), float(gravity[1]), float(sim.stop_signal),
                 float(guard.overlap_limit), bool(guard.warned_lost_centre), float(box.shear_rate), float(sim.reach),
                 float(nb.x_margin))
-        motion, images, surface = self._fixed(sim)
+        motion, images, wall, surface = self._fixed(sim)
         next_row = np.array([ledger.next_row], np.int64)
         stride, first = int(ledger.stride), int(ledger.planned_last)
         # room for the ledger's rows of these steps: its trigger is Periodic(stride) | FromStep(first)
@@ -172,7 +181,7 @@ class StepLoop:
         tracers = [r for r in sim.recorders if getattr(r, "loop_trace", False)]
         trace = np.empty((m, n, kernels.TRACE_WIDTH)) if tracers else _NO_TRACE
         moved = 0.0 if resume else float(nb.predicted_move)  # (resume: the step's test is taken)
-        common = (m, moved, plan, motion, images, forces, hists, out, guard.buf, books, trace, f._rows)
+        common = (m, moved, plan, motion, images, wall, forces, hists, out, guard.buf, books, trace, f._rows)
         if sim.dcdem:
             done, moved, alarm, taken, drifted = self.kernel(*common, surface, f._lists, *f._walls, f._law_t)
         else:
@@ -192,6 +201,8 @@ class StepLoop:
             sim.point_force, sim.point_alpha = points
         sim._stats_local, sim.energy_terms, sim.stats, sim._checked = f._stats, f._energy, f._stats, None
         nb.predicted_move = moved
+        if sim.boundary is not None and sim.boundary.pressure:  # (its state the loop moved in place)
+            sim.strips.y_top = sim.boundary.y
         books = kernels.Books(*books)
         ledger.take_rows(books.row_step[:taken], books.row_now[:taken], books.row_run[:taken], sim.dt)
         ledger.next_row = int(next_row[0])

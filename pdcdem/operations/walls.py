@@ -63,9 +63,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from ..physics.ledger import BINS, EN_WALL_POWER, exact_add, read_back
+from ..physics import wall_motion as wm
+from ..physics.ledger import BINS, read_back
 from ..scene import SceneError
 
 # default wall-grain spacing, as a fraction of the widest allowed, 2 sqrt(r_w (r_w + 2 R_min)):
@@ -145,12 +145,22 @@ class Boundary:
         self.spacing = None
         if self.rough:
             self.spacing_key = s["domain.wall_roughness_spacing"]
+        # the top wall's state (y, v, v_slow, y_build, moved) in one array, which the step path
+        # and the compiled loop both update in place (physics/wall_motion.py)
+        self.motion = np.zeros(wm.STATE_SIZE)
+        self.const = np.zeros(wm.CONST_SIZE)
         self.y = s["domain.length_y"]
-        self.v = self.v_slow = 0.0
         self.y_build = self.y
-        self.moved = 0.0
         self.force = np.zeros((2, 2))
         self.n_free = None
+
+    y = property(lambda self: float(self.motion[wm.Y]), lambda self, x: self.motion.__setitem__(wm.Y, x))
+    v = property(lambda self: float(self.motion[wm.V]), lambda self, x: self.motion.__setitem__(wm.V, x))
+    v_slow = property(lambda self: float(self.motion[wm.V_SLOW]),
+                      lambda self, x: self.motion.__setitem__(wm.V_SLOW, x))
+    y_build = property(lambda self: float(self.motion[wm.Y_BUILD]),
+                       lambda self, x: self.motion.__setitem__(wm.Y_BUILD, x))
+    moved = property(lambda self: float(self.motion[wm.MOVED]), lambda self, x: self.motion.__setitem__(wm.MOVED, x))
 
     # ---- assembly
     def initial(self, scene, from_scene):
@@ -266,6 +276,7 @@ class Boundary:
                                  f"{s['guards.max_overlap_fraction']}: the load needs a stiffer contact (and so a smaller "
                                  f"dt than the grains' stability limit gives now); lower domain.wall_pressure to at most "
                                  f"{limit_p:.4g} N/m or raise contact.k_n")
+            self.const[:] = (sim.dt, self.load, self.mass, self.damping, self.slow_rate, self.v_cap)
         self.y_build = self.y
         self._book_rough()
         self._reduce()
@@ -276,14 +287,9 @@ class Boundary:
         if not self.pressure:
             return
         sim = self.sim
-        self.y = self.y + sim.dt * self.v
-        sim.walls[TOP, 0] = self.y
-        self.moved = abs(self.y - self.y_build)
+        g = sim.grains
+        wm.top_wall_drift(self.motion, self.const, sim.walls, g.pos, self.top_rows(g))
         sim.strips.y_top = self.y
-        if self.rough:
-            g = sim.grains
-            top = np.flatnonzero(g.gid >= self.n_free + self.n_row)
-            g.pos[top, 1] = self.y
 
     def after_forces(self):
         """Once the forces are known: the wall grains' forces and power into the wall's sums,
@@ -296,29 +302,36 @@ class Boundary:
         self._reduce()
         if not self.pressure:
             return
-        v = self.v + sim.dt * (self.force[TOP, 1] - self.load - self.damping * (self.v - self.v_slow)) / self.mass
-        self.v = min(max(v, -self.v_cap), self.v_cap)
-        self.v_slow = self.v_slow + self.slow_rate * (self.v - self.v_slow)
-        sim.walls[TOP, 3] = self.v
-        if self.rough:
-            g = sim.grains
-            g.vel[g.gid >= self.n_free + self.n_row, 1] = self.v
+        g = sim.grains
+        wm.top_wall_kick(self.motion, self.const, self.force[TOP, 1], sim.walls, g.vel, self.top_rows(g))
+
+    _NONE = np.zeros(0, np.int64)
+
+    def top_rows(self, g):
+        """The rows of this rank's grains glued to the top wall (gid >= n_free + n_row)."""
+        return np.flatnonzero(g.gid >= self.n_free + self.n_row) if self.rough else self._NONE
+
+    def rough_rows(self, g):
+        """The rows of this rank's wall grains, and the wall (0 bottom, 1 top) of each."""
+        if not self.rough:
+            return self._NONE, self._NONE
+        rows = np.flatnonzero(g.gid >= self.n_free)
+        return rows, (g.gid[rows] >= self.n_free + self.n_row).astype(np.int64)
 
     def _book_rough(self):
         sim = self.sim
         if self.rough:
             g = sim.grains
-            rows = np.flatnonzero(g.gid >= self.n_free)
+            rows, wall = self.rough_rows(g)
             if len(rows):
-                wall = (g.gid[rows] >= self.n_free + self.n_row).astype(np.int64)
-                rough_sums(rows, wall, g.force, g.vel, sim.wall_sum, sim.energy_terms)
+                wm.rough_sums(rows, wall, g.force, g.vel, sim.wall_sum, sim.energy_terms)
 
     def _reduce(self):
         sim = self.sim
         total = sim.strips.exact_sum(sim.wall_sum)
         out = np.zeros(len(total))
         read_back(total, out)
-        self.force = out.reshape(-1, 2)
+        self.force[:] = out.reshape(-1, 2)  # in place: the compiled loop holds this array
 
     def is_free(self, rows, mass):
         """The rows of `rows` that are free grains (not wall grains)."""
@@ -343,18 +356,6 @@ class Boundary:
 def timestep_safety():
     from ..timestep import DT_SAFETY
     return DT_SAFETY
-
-
-@njit(cache=True)
-def rough_sums(rows, wall, force, vel, wall_sum, energy):
-    """The force on each wall grain (from the grains it touches) into its wall's exact sums,
-    and the wall's power on the grains through it, -F . v, into the wall's ledger row."""
-    for i in range(len(rows)):
-        a, w = rows[i], wall[i]
-        exact_add(wall_sum, 2 * w, force[a, 0])
-        exact_add(wall_sum, 2 * w + 1, force[a, 1])
-        exact_add(energy, EN_WALL_POWER + w, -force[a, 0] * vel[a, 0])
-        exact_add(energy, EN_WALL_POWER + w, -force[a, 1] * vel[a, 1])
 
 
 def wall_sum_buffer(n_walls: int) -> np.ndarray:

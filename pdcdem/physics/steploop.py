@@ -30,6 +30,7 @@ from .guard import guard_pass
 from .integrate import kick_correct, kick_drift, predict
 from .ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, body_force, fold, kinetic_energy, read_back
 from .neighbours import sheared_displacement
+from .wall_motion import MOVED, TOP, Y, Y_BUILD, rough_sums, top_wall_drift, top_wall_kick, wall_totals
 from ..parallel.rows import copy_images, pack_state, unpack_state
 
 # scalars of the loop: dt, the step before the first (resume: whose drift and list build are
@@ -55,6 +56,11 @@ Outputs = namedtuple("Outputs", "contact_points point_force point_alpha wall_for
 # kinetic energy and the running sums, read back
 # (seam_energy: the Lees-Edwards folds of a list build, booked at the resumed step)
 Books = namedtuple("Books", "run seam next_row stride first_every row_step row_now row_run seam_energy")
+# the walls' own operation (operations/walls.py; physics/wall_motion.py): whether the scene has
+# it, a pressure-controlled top wall, rough walls; the top wall's state and constants, the
+# wall lines, the rows of the wall grains and the wall of each, the rows of the top wall's
+# grains, and the walls' total force read back (Boundary.force)
+Wall = namedtuple("Wall", "active pressure rough state const lines rough_rows rough_wall top_rows force")
 
 # columns of the impact trace per step and grain, ImpactRecorder's: gid, pos, vel, spin,
 # force, torque, surface points in contact, radius, mass
@@ -62,11 +68,14 @@ TRACE_WIDTH = 12
 
 
 @njit(inline="always")
-def rebuild_due(plan, motion, moved, s):
+def rebuild_due(plan, motion, wall, moved, s):
     """NeighbourSchedule.rebuild_due for step s, after its drift: from the displacement the
-    last guard predicted, or in a Lees-Edwards cell its _sheared_due."""
+    last guard predicted (and the top wall's move since the build), or in a Lees-Edwards cell
+    its _sheared_due."""
     if plan.ring:
         return sheared_due(plan, motion, s)
+    if wall.active:
+        moved = max(moved, wall.state[MOVED])
     seam = 0.0  # (the step path's seam term: 0 without the ring)
     return 2.0 * moved + seam > plan.skin
 
@@ -112,16 +121,19 @@ def pick(k, a, b):
 
 
 @njit(inline="always")
-def drift(plan, motion, images, force, torque, moved, s):
+def drift(plan, motion, images, wall, force, torque, moved, s):
     """The integrator's first half (predict, or semi-implicit Euler's kick and drift) with the
-    forces of the last step, the rebuild test, then the halo refresh at t = s dt (after the
-    list build, in Python, if one is due). Returns whether the build is due."""
+    forces of the last step, the pressure wall's drift (Boundary.drift), the rebuild test,
+    then the halo refresh at t = s dt (after the list build, in Python, if one is due).
+    Returns whether the build is due."""
     m = motion
     if plan.verlet:
         predict(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
     else:
         kick_drift(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
-    build = rebuild_due(plan, motion, moved, s)
+    if wall.pressure:
+        top_wall_drift(wall.state, wall.const, wall.lines, m.pos, wall.top_rows)
+    build = rebuild_due(plan, motion, wall, moved, s)
     if not build:
         refresh(images, plan, s * plan.dt)
     return build
@@ -154,12 +166,29 @@ def begin_forces(out):
 
 
 @njit(inline="always")
-def finish(plan, motion, out, force, torque, force_old, torque_old, buf):
-    """After the kernel: the body force, then the correcting kick with the guard's sums (or
-    the guard's pass). Returns (alarm, predicted displacement^2)."""
+def walls_after_forces(wall, motion, out, force, built):
+    """Boundary.after_forces on one rank: at a build step the top wall's move is counted
+    from here, the wall grains' forces and power into the walls' sums, the walls' total
+    force, then the top wall's velocity."""
+    if built:
+        wall.state[Y_BUILD] = wall.state[Y]
+        wall.state[MOVED] = 0.0
+    if wall.rough:
+        rough_sums(wall.rough_rows, wall.rough_wall, force, motion.vel, out.wall_sum, out.energy)
+    wall_totals(out.wall_sum, wall.force)
+    if wall.pressure:
+        top_wall_kick(wall.state, wall.const, wall.force[TOP, 1], wall.lines, motion.vel, wall.top_rows)
+
+
+@njit(inline="always")
+def finish(plan, motion, wall, out, force, torque, force_old, torque_old, buf, built):
+    """After the kernel: the body force, the walls' own operation, then the correcting kick
+    with the guard's sums (or the guard's pass). Returns (alarm, predicted displacement^2)."""
     m = motion
     if plan.gravity:
         body_force(m.n_own, m.vel, m.mass, plan.g_x, plan.g_y, force, out.energy)
+    if wall.active:
+        walls_after_forces(wall, motion, out, force, built)
     if plan.verlet:
         return kick_correct(m.n_own, m.vel, m.spin, force, torque, force_old, torque_old, m.h_m, m.h_j, m.pos,
                             m.pos_ref, plan.dt, out.stats, plan.stop, plan.limit, plan.warned, buf)
@@ -215,20 +244,22 @@ def book(books, out, motion, trace, force, torque, k, s, rows):
 # forces.py swaps the spring lists; buf: the guard's buffer.
 
 @njit(inline="always")
-def steps(force_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace, args):
+def steps(force_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, args):
     plan, motion, images, out, books = Plan(*plan), Motion(*motion), Images(*images), Outputs(*out), Books(*books)
+    wall = Wall(*wall)
     done, alarm, taken = 0, 0, 0
     for k in range(n):
         s = plan.step0 + k + 1
         (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
         old, new = pick(k, hists[0], hists[1])
         if k > 0 or not plan.resume:
-            if drift(plan, motion, images, f_old, t_old, moved, s):
+            if drift(plan, motion, images, wall, f_old, t_old, moved, s):
                 return done, moved, alarm, taken, True
         begin_forces(out)
         force_call(args, old, new, plan.dt, sums_of(f_new, t_new, out))
         take_seam(plan, books, out, k)
-        alarm, moved2 = finish(plan, motion, out, f_new, t_new, f_old, t_old, buf)
+        # (resume: this step's lists were built in Python)
+        alarm, moved2 = finish(plan, motion, wall, out, f_new, t_new, f_old, t_old, buf, plan.resume and k == 0)
         moved = math.sqrt(moved2)
         done = k + 1
         if alarm:
@@ -244,5 +275,6 @@ def dem_call(args, old, new, dt, sums):
 
 
 @njit(cache=True)
-def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, lists, law):
-    return steps(dem_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace, (rows, lists, law))
+def dem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, lists, law):
+    return steps(dem_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
+                 (rows, lists, law))

@@ -21,13 +21,13 @@ def dcdem_walls_call(args, old, new, dt, sums):
 
 
 @njit(cache=True)
-def dcdem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, surface, lists, law):
-    return steps(dcdem_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace,
+def dcdem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, surface, lists, law):
+    return steps(dcdem_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
                  (rows, surface, lists, law))
 
 
 @njit(cache=True)
-def dcdem_walls_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, surface, lists,
+def dcdem_walls_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, surface, lists,
                       walls, law):
-    return steps(dcdem_walls_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace,
+    return steps(dcdem_walls_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
                  (rows, surface, lists, walls, law))

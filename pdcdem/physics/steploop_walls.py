@@ -13,6 +13,7 @@ def dem_walls_call(args, old, new, dt, sums):
 
 
 @njit(cache=True)
-def dem_walls_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, lists, walls, law):
-    return steps(dem_walls_call, n, moved, plan, motion, images, forces, hists, out, buf, books, trace,
+def dem_walls_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, lists, walls,
+                    law):
+    return steps(dem_walls_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
                  (rows, lists, walls, law))
