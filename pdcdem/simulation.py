@@ -119,9 +119,10 @@ class Simulation:
     time.t_end), `stats` (the last step's contact statistics, reduced over the ranks),
     `wall_force`, `strips` (the decomposition), `box`. Operations: `integrator`,
     `neighbours`, `guard`, `recorders`, `loop` (the compiled step loop: `loop.why_not`, why
-    this run never uses it, None on one rank with open or fixed walls; `loop.steps`, the steps
+    this run never uses it, None on one rank without a barostat; `loop.steps`, the steps
     it took), and `boundary` (operations/walls.py: a pressure-
-    controlled top wall or rough walls; None otherwise). Methods marked collective must be called on every
+    controlled top wall or rough walls; operations/barostat.py: a Lees-Edwards barostat; None
+    otherwise). Methods marked collective must be called on every
     rank together.
     """
 

@@ -9,10 +9,13 @@ recorder names it, Recorder.loop_due), the end of the run() call or of a progres
 and a guard's alarm (the loop stops after that step; its recorders then run here). Those steps
 go through Simulation.step as before, so every result is the step path's, bit for bit.
 
-Which scenes use it: one rank, DEM or DCDEM, open, walled or Lees-Edwards, either integrator,
-with any recorders. The step path remains for several ranks (the halo exchange and the guard's
-reduction are every step), a pressure-controlled wall or rough walls (operations/walls.py
-moves the wall in Python every step), a test fault (it acts in Python between the drift and the
+Which scenes use it: one rank, DEM or DCDEM, open, walled (fixed or pressure-controlled top
+wall, flat or rough walls: the walls' update is physics/wall_motion.py, the kernels
+operations/walls.py calls on the step path, on the same state arrays) or Lees-Edwards, either
+integrator, with any recorders. The step path remains for several ranks (the halo exchange and
+the guard's reduction are every step), a Lees-Edwards barostat (it measures the stress from the
+contact log, rescales the grains and makes a new box, with its seam shift, at every step: all
+in Python, operations/barostat.py), a test fault (it acts in Python between the drift and the
 forces), and every step of a recorder due every step other than the energy ledger and the
 impact trace, whose per-step parts the loop takes itself (`why_not` says which, per scene).
 """
