@@ -58,8 +58,10 @@ def assert_same(a, b):
     assert np.array_equal(a.wall_force, b.wall_force) and np.array_equal(a.wall_sum, b.wall_sum)
     assert np.array_equal(np.array(a.ledger.rows), np.array(b.ledger.rows))
     assert a.ledger.summary() == b.ledger.summary()
-    if a.boundary is not None:  # the pressure wall's state, its line and the walls' total force
-        assert a.boundary.state() == b.boundary.state() and a.boundary.moved == b.boundary.moved
+    if a.boundary is not None:  # the pressure wall's or the barostat's state, and the box
+        assert a.boundary.state() == b.boundary.state() and a.box == b.box and a.strips.box == b.strips.box
+        assert a.boundary.moved == b.boundary.moved
+    if hasattr(a.boundary, "force"):  # the pressure wall's line and the walls' total force
         assert np.array_equal(a.boundary.force, b.boundary.force) and np.array_equal(a.walls, b.walls)
         assert a.strips.y_top == b.strips.y_top
 
@@ -69,6 +71,9 @@ def assert_same(a, b):
 PLANE = dict(grains__count=55, grains__radius=0.02, grains__distribution="monodisperse", domain__length_x=0.4,
              domain__length_y=0.38, domain__wall_roughness_radius=0.02, domain__wall_roughness_spacing=None,
              output__progress=False, output__profiles=False)
+
+BARO = dict(grains__count=60, domain__length_x=0.3, domain__length_y=0.25, output__progress=False,
+            output__profiles=False)
 
 CASES = {
     "dem walls": ("shear_cell", dict(scene__method="dem", time__t_end=0.05)),
@@ -91,13 +96,18 @@ CASES = {
     "dcdem plane pressure rough": ("dense_plane_shear", dict(PLANE, scene__method="dcdem", dcdem__points=30)),
     "dem plane rough fixed top": ("dense_plane_shear", dict(PLANE, domain__top_wall="fixed",
                                                             domain__wall_pressure=None)),
+    # the Lees-Edwards barostat: a loose pack collapsing to the target pressure, its box (and
+    # the seam's shift) new at every step
+    "dem barostat": ("dense_lees_edwards", BARO),
+    "dcdem barostat": ("dense_lees_edwards", dict(BARO, scene__method="dcdem", dcdem__points=30,
+                                                  dcdem__candidate_radius="ds_plus_overlap")),
 }
 
 
 @pytest.mark.parametrize("case", CASES)
 def test_loop_gives_the_step_paths_bits(case):
     name, keys = CASES[case]
-    scene = load(name, **(keys if name == "dense_plane_shear" else dict(SMALL, **keys)))
+    scene = load(name, **(keys if name.startswith("dense_") else dict(SMALL, **keys)))
     steps = 150 if scene.is_dcdem and scene["domain.y_boundary"] != "lees_edwards" else 300
     if name == "dense_plane_shear":  # (to the wall's landing on the pack)
         steps = 1200
@@ -105,9 +115,11 @@ def test_loop_gives_the_step_paths_bits(case):
     assert a.loop.steps == 0 and b.loop.why_not is None
     assert b.loop.steps > steps // 2  # most steps went through the loop
     assert b.rebuilds > 1  # and it stopped for list builds
-    if b.boundary is not None and b.boundary.pressure:  # the wall fell onto the pack and moved the lists
+    if name == "dense_plane_shear" and b.boundary.pressure:  # the wall fell onto the pack and moved the lists
         assert b.boundary.y < scene["domain.length_y"] - 0.01 and b.boundary.force[1, 1] != 0.0
-    if scene["domain.y_boundary"] == "lees_edwards":
+    if scene["domain.barostat_pressure"] is not None:  # the cell's height moved
+        assert b.boundary.length_y != scene["domain.length_y"] and b.box.length_y == b.boundary.length_y
+    elif scene["domain.y_boundary"] == "lees_edwards":
         folds = [s.strips.counters["le_folds"] for s in (a, b)]
         assert folds[0] == folds[1] > 0 and np.array_equal(a.strips.seam_energy, b.strips.seam_energy)
         assert abs(scene["domain.shear_rate"]) * b.box.length_y * b.t > b.box.length_x  # dX wrapped
@@ -176,9 +188,7 @@ def test_step_path_cases():
     sim = pdcdem.Simulation(load("shear_cell", **SMALL, scene__method="dem"), COMM, fault=fault)
     assert "fault" in sim.loop.why_not
     assert pdcdem.Simulation(load("dense_plane_shear", **PLANE), COMM).loop.why_not is None  # walls in the loop
-    baro = load("dense_lees_edwards", grains__count=60, domain__length_x=0.3, domain__length_y=0.25,
-                output__progress=False, output__profiles=False)
-    assert "barostat" in pdcdem.Simulation(baro, COMM).loop.why_not
+    assert pdcdem.Simulation(load("dense_lees_edwards", **BARO), COMM).loop.why_not is None  # and the barostat
     le = pdcdem.Simulation(load("lees_edwards_shear", **SMALL, scene__method="dem"), COMM)
     assert le.loop.why_not is None  # Lees-Edwards runs in the loop, its rebuild test in sheared coordinates
     sim = pdcdem.Simulation(load("shear_cell", **SMALL, scene__method="dem"), COMM)

@@ -51,17 +51,21 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
 
-from ..physics.ledger import BINS, EN_SEAM_FOLD, exact_add, read_back
+from ..physics import barostat as bk
+from ..physics.ledger import BINS
 from ..scene import SceneError
 from .walls import CHAIN_FORCE, SLOW_PERIODS, timestep_safety
 
 # the stiffest the pack's modulus B = dP_yy/d(eps_yy) can be under an affine strain, in units
 # of k_n: (3/4) Z phi / pi for Z = 6 contacts per grain at phi = 0.9 (the stability check's mode)
 STIFFEST_MODULUS = 0.75 * 6 * 0.9 / math.pi
-# rows of the exact sums: contact virial yy and xx, kinetic yy and xx
-_C_YY, _C_XX, _K_YY, _K_XX = range(4)
+
+
+def _field(i):
+    """A float attribute kept in the state array (physics/barostat.py), which the step path
+    and the compiled loop update in place."""
+    return property(lambda self: float(self.motion[i]), lambda self, x: self.motion.__setitem__(i, x))
 
 
 def check_keys(s) -> bool:
@@ -100,13 +104,17 @@ class Barostat:
         self.scene = s = scene
         self.target = float(s["domain.barostat_pressure"])
         self.length_x = float(s["domain.length_x"])
+        self.motion = np.zeros(bk.STATE_SIZE)  # (length_y, v, v_slow, c_yy, p_yy, pressure, ...)
+        self.const = np.zeros(bk.CONST_SIZE)
         self.length_y = float(s["domain.length_y"])
-        self.v = self.v_slow = 0.0
         self.c_yy = 0.0              # the contact virial C_yy of the last forces
         self.p_yy = self.pressure = math.nan
         self.build_box = None        # set by a restore only
-        self.rescale_margin = 0.0
         self.sim = None
+
+    length_y, v, v_slow = _field(bk.LENGTH_Y), _field(bk.V), _field(bk.V_SLOW)
+    c_yy, p_yy, pressure = _field(bk.C_YY), _field(bk.P_YY), _field(bk.PRESSURE)
+    step_change, rescale_margin = _field(bk.CHANGE), _field(bk.MARGIN)
 
     # ---- assembly (the walls' operation's interface)
     def initial(self, scene, from_scene):
@@ -156,6 +164,8 @@ class Barostat:
                              f"{s['guards.max_overlap_fraction']}: the pressure needs a stiffer contact (and so a "
                              f"smaller dt than the grains' stability limit gives now); lower domain.barostat_pressure "
                              f"to at most {limit_p:.4g} N/m or raise contact.k_n")
+        self.const[:] = (sim.dt, self.target, self.length_x, self.mass, self.damping, self.slow_rate, self.v_cap,
+                         sim.neighbours.skin, sim.box.shear_rate, 0.0)
         if self.build_box is None:
             self._measure()
 
@@ -166,40 +176,29 @@ class Barostat:
         sim = self.sim
         # a new box every step, even at rest (V = 0 at the start): the halo's dX then grows by
         # the unwrapped shift from the step after each build on, in the run and in its restart
-        old = self.length_y
-        self.length_y = old + sim.dt * self.v
-        scale = self.length_y / old
-        g = sim.grains
-        g.pos[:, 1] *= scale
-        t_next = (sim.step_count + 1) * sim.dt  # the time of the positions after this drift
-        sim.box = sim.strips.box = sim.box.with_height(self.length_y, t_next)
-        self.step_change = self.length_y - old
-        # for the rebuild test: this rescale moved a grain by at most |s - 1| |y|, y within the
-        # cell plus the half skin it may stray (the guard's prediction does not hold it)
-        reach = old + sim.neighbours.skin
-        self.rescale_margin = 2.0 * abs(scale - 1.0) * reach + self._image_margin(sim)
+        g, box, st = sim.grains, sim.box, self.motion
+        st[bk.SHIFT_AT], st[bk.T_AT] = box.shift_at, box.t_at
+        self.const[bk.BUILT_LENGTH_Y] = sim.plan.box.length_y  # (a seam copy's y moved since the build)
+        # t: the time of the positions after this drift
+        bk.barostat_drift(st, self.const, g.pos, len(g), (sim.step_count + 1) * sim.dt)
+        self.follow_box()
 
-    def _image_margin(self, sim):
-        """A seam copy is moved in y by L_y: since the build, by the change of L_y."""
-        plan = getattr(sim, "plan", None)
-        return 0.0 if plan is None else abs(self.length_y - plan.box.length_y)
+    def follow_box(self):
+        """The Simulation's box from the state's: the new height and the shift continuous at
+        the last drift's time (Box.with_height)."""
+        sim, st = self.sim, self.motion
+        sim.box = sim.strips.box = _box(sim.box, st[bk.LENGTH_Y], st[bk.SHIFT_AT], st[bk.T_AT])
 
     def after_forces(self):
         """Once the forces are known: the stress (exact, reduced), the rescale's work into
         the ledger, then the height's rate."""
         sim = self.sim
-        c_before = self.c_yy
-        self._measure()
-        change, self.step_change = getattr(self, "step_change", 0.0), 0.0
-        if change != 0.0 and sim.strips.rank == 0:  # once: the books sum over the ranks
-            work = -0.5 * (c_before + self.c_yy) * change / (self.length_y - 0.5 * change)
-            exact_add(sim.energy_terms, EN_SEAM_FOLD, work)
-        force = (self.p_yy - self.target) * self.length_x
-        v = self.v + sim.dt * (force - self.damping * (self.v - self.v_slow)) / self.mass
-        self.v = min(max(v, -self.v_cap), self.v_cap)
-        self.v_slow = self.v_slow + self.slow_rate * (self.v - self.v_slow)
+        c_before = self._measure()
+        # the work once: the books sum over the ranks
+        bk.barostat_kick(self.motion, self.const, c_before, sim.energy_terms, sim.strips.rank == 0)
 
     def _measure(self):
+        """The stress of the current forces (exact, reduced); returns C_yy before."""
         sim = self.sim
         got = sim.forces.contact_log(sim)
         if got is None:
@@ -210,14 +209,8 @@ class Barostat:
             raise RuntimeError(f"step {sim.step_count}: the contact log overflowed (more contacts than spring slots: "
                                "raise contact.history_slots)")
         g = sim.grains
-        stress_sums(log, len(g), g.pos, g.vel, g.mass, sim.box.shear_rate, self.length_y, acc)
-        total = sim.strips.exact_sum(acc)
-        out = np.zeros(4)
-        read_back(total, out)
-        area = self.length_x * self.length_y
-        self.c_yy = out[_C_YY]
-        self.p_yy = (out[_C_YY] + out[_K_YY]) / area
-        self.pressure = 0.5 * (out[_C_YY] + out[_K_YY] + out[_C_XX] + out[_K_XX]) / area
+        bk.stress_sums(log, len(g), g.pos, g.vel, g.mass, sim.box.shear_rate, self.length_y, acc)
+        return bk.take_stress(self.motion, self.const, sim.strips.exact_sum(acc))
 
     # ---- checkpoints: the height, its rate, the box now and at the last build
     def state(self) -> dict:
@@ -247,20 +240,3 @@ class Barostat:
 def _box(box, length_y, shift_at, t_at):
     import dataclasses
     return dataclasses.replace(box, length_y=float(length_y), shift_at=float(shift_at), t_at=float(t_at))
-
-
-@njit(cache=True)
-def stress_sums(log, n, pos, vel, mass, shear_rate, length_y, acc):
-    """The cell's stress sums, exactly: the contact virial -r_y f_y and -r_x f_x of every log
-    row (the force on the row's grain w (-F_n n + F_t t), t = (-n_y, n_x), acting at r from its
-    centre), and the kinetic m v_y^2 and m (v_x - gamma_dot (y - L_y/2))^2 of the n owned grains."""
-    for k in range(log.shape[0]):
-        w, fn, ft, nx, ny = log[k, 8], log[k, 6], log[k, 7], log[k, 4], log[k, 5]
-        fx = w * (-fn * nx - ft * ny)
-        fy = w * (-fn * ny + ft * nx)
-        exact_add(acc, 0, -log[k, 3] * fy)
-        exact_add(acc, 1, -log[k, 2] * fx)
-    for a in range(n):
-        u = vel[a, 0] - shear_rate * (pos[a, 1] - 0.5 * length_y)
-        exact_add(acc, 2, mass[a] * vel[a, 1] * vel[a, 1])
-        exact_add(acc, 3, mass[a] * u * u)

@@ -25,12 +25,14 @@ import time
 
 import numpy as np
 
-from ..forces import _NO_LOG, _NO_POINTS
+from ..forces import _NO_LOG, _NO_POINTS, LOG_SPARE
 from ..physics import steploop as kernels
 from ..parallel.rows import STATE_WIDTH
-from ..physics.bundles import STATS_SIZE
+from ..physics import barostat as bk
+from ..physics.bundles import LOG_WIDTH, STATS_SIZE
 from ..physics.ledger import ENERGY_TERMS
 from ..physics.wall_motion import CONST_SIZE, STATE_SIZE
+from .barostat import Barostat
 from .walls import Boundary
 
 # steps per call at most, and about the wall time per call at most: between calls Python
@@ -67,8 +69,6 @@ class StepLoop:
     def _why_not(sim) -> str | None:
         if sim.strips.size > 1:
             return "several ranks: the halo exchange and the guard's reduction are every step"
-        if sim.boundary is not None and not isinstance(sim.boundary, Boundary):
-            return "a barostat: it rescales the cell from the contact log of every step"
         if sim.fault is not None:
             return "a test fault: it acts between the drift and the forces"
         return None
@@ -103,12 +103,19 @@ class StepLoop:
         none = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, STATE_WIDTH)), 0)
         images = (asm.pos, asm.vel, asm.angle, asm.spin, *links.get(-1, none), *links.get(1, none),
                   plan.image_src, plan.image_shift, len(asm) - len(plan.image_src))
+        # the walls' and the barostat's bundles (their types the same with or without them: one
+        # compiled loop per force kernel)
         b = sim.boundary
-        if b is None:  # (the bundle's types are the same with or without it: one compiled loop)
-            wall = (False, False, False, np.zeros(STATE_SIZE), np.zeros(CONST_SIZE), sim.walls, _NO_ROWS, _NO_ROWS,
-                    _NO_ROWS, np.zeros((0, 2)))
-        else:  # the rows of the wall grains, fixed between builds, as Boundary finds them
+        wall = (False, False, False, np.zeros(STATE_SIZE), np.zeros(CONST_SIZE), sim.walls, _NO_ROWS, _NO_ROWS,
+                _NO_ROWS, np.zeros((0, 2)))
+        baro = (False, np.zeros(bk.STATE_SIZE), np.zeros(bk.CONST_SIZE), np.zeros(1))
+        if isinstance(b, Boundary):  # the rows of the wall grains, fixed between builds, as Boundary finds them
             wall = (True, b.pressure, b.rough, b.motion, b.const, sim.walls, *b.rough_rows(g), b.top_rows(g), b.force)
+        elif isinstance(b, Barostat):  # the box of this build
+            built = plan.box
+            b.const[bk.BUILT_LENGTH_Y] = built.length_y
+            baro = (True, b.motion, b.const, np.array([built.le_unwrapped(sim.neighbours.t_build)]))
+        wall = (wall, baro)
         surface = None
         if sim.dcdem:  # its `placed` flags are cleared by the loop at each step
             table_c, table_s = f.point_table
@@ -165,8 +172,15 @@ class StepLoop:
         points = _NO_POINTS
         if sim.dcdem and any(getattr(r, "wants_point_forces", False) for r in sim.recorders):
             points = (np.zeros((n, sim.n_points, 2)), np.zeros((n, sim.n_points)))
-        out = (sim.contact_points, *points, sim.wall_force, sim.wall_sum, f._stats, f._energy, *_NO_LOG)
-        box, ring = sim.box, bool(sim.strips.ring)
+        log = _NO_LOG
+        baro = sim.boundary if isinstance(sim.boundary, Barostat) else None
+        if baro is not None:  # the barostat reads the contact log of every step (forces.py's buffers)
+            log = (np.empty((n * sim.slots + LOG_SPARE, LOG_WIDTH)), np.zeros(1, np.int64))
+            baro.motion[bk.SHIFT_AT], baro.motion[bk.T_AT] = sim.box.shift_at, sim.box.t_at
+        out = (sim.contact_points, *points, sim.wall_force, sim.wall_sum, f._stats, f._energy, *log)
+        # the Lees-Edwards link's box: the one of the last build (under a barostat the box changes
+        # at every drift; the loop follows it in the barostat's state)
+        box, ring = (sim.box if baro is None else sim.plan.box), bool(sim.strips.ring)
         gravity = f.gravity or (0.0, 0.0)
         step0 = sim.step_count - 1 if resume else sim.step_count
         plan = (float(sim.dt), int(step0), bool(resume), bool(verlet), float(nb.skin), ring, float(box.le_velocity),
@@ -204,7 +218,12 @@ class StepLoop:
             sim.point_force, sim.point_alpha = points
         sim._stats_local, sim.energy_terms, sim.stats, sim._checked = f._stats, f._energy, f._stats, None
         nb.predicted_move = moved
-        if sim.boundary is not None and sim.boundary.pressure:  # (its state the loop moved in place)
+        if baro is not None:  # (its state the loop moved in place)
+            baro.follow_box()
+            if alarm == kernels.LOG_OVERFLOW:  # Barostat._measure's refusal, at the same step
+                raise RuntimeError(f"step {s}: the contact log overflowed (more contacts than spring slots: "
+                                   "raise contact.history_slots)")
+        elif sim.boundary is not None and sim.boundary.pressure:
             sim.strips.y_top = sim.boundary.y
         books = kernels.Books(*books)
         ledger.take_rows(books.row_step[:taken], books.row_now[:taken], books.row_run[:taken], sim.dt)

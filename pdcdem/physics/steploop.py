@@ -32,6 +32,7 @@ from .guard import guard_pass
 from .integrate import kick_correct, kick_drift, predict
 from .ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, body_force, fold, kinetic_energy, read_back
 from .neighbours import sheared_displacement
+from .barostat import LENGTH_Y, MARGIN, SHEAR_RATE, SHIFT_AT, T_AT, barostat_drift, barostat_kick, stress_of_log
 from .wall_motion import MOVED, TOP, Y, Y_BUILD, rough_sums, top_wall_drift, top_wall_kick, wall_totals
 from ..parallel.rows import copy_images, pack_state, unpack_state
 
@@ -63,19 +64,25 @@ Books = namedtuple("Books", "run seam next_row stride first_every row_step row_n
 # wall lines, the rows of the wall grains and the wall of each, the rows of the top wall's
 # grains, and the walls' total force read back (Boundary.force)
 Wall = namedtuple("Wall", "active pressure rough state const lines rough_rows rough_wall top_rows force")
+# a Lees-Edwards barostat (operations/barostat.py; physics/barostat.py): whether the scene has
+# one, its state and constants, and the unwrapped shift of the last build's box at its build,
+# [built.le_unwrapped(t_build)]
+Baro = namedtuple("Baro", "active state const built_unwrapped")
 
 # columns of the impact trace per step and grain, ImpactRecorder's: gid, pos, vel, spin,
 # force, torque, surface points in contact, radius, mass
 TRACE_WIDTH = 12
+# the loop's alarm when the barostat's contact log overflowed (the guard's alarms are 1)
+LOG_OVERFLOW = 2
 
 
 @njit(inline="always")
-def rebuild_due(plan, motion, wall, moved, s):
+def rebuild_due(plan, motion, wall, baro, moved, s):
     """NeighbourSchedule.rebuild_due for step s, after its drift: from the displacement the
     last guard predicted (and the top wall's move since the build), or in a Lees-Edwards cell
     its _sheared_due."""
     if plan.ring:
-        return sheared_due(plan, motion, s)
+        return sheared_due(plan, motion, baro, s)
     if wall.active:
         moved = max(moved, wall.state[MOVED])
     seam = 0.0  # (the step path's seam term: 0 without the ring)
@@ -83,32 +90,53 @@ def rebuild_due(plan, motion, wall, moved, s):
 
 
 @njit(inline="always")
-def sheared_due(plan, motion, s):
-    """NeighbourSchedule._sheared_due at t = s dt, with its operations in its order. Its
-    `extra` terms are 0 in the loop's cells: no barostat, and in a box of fixed height dX
-    grows by exactly the flow's gamma_dot L_y dt_b (strips.seam_growth, the same product)."""
+def sheared_due(plan, motion, baro, s):
+    """NeighbourSchedule._sheared_due at t = s dt, with its operations in its order, in the box
+    of the last build (plan's L_y and jump velocity). Its `extra` is 0 in a box of fixed height
+    (dX grows by exactly the flow's gamma_dot L_y dt_b, strips.seam_growth's same product; +0.0
+    changes no bit); under a barostat, the rescale's margin and dX's growth beyond the flow's."""
     m = motion
-    dt_b = s * plan.dt - plan.t_build
+    t = s * plan.dt
+    dt_b = t - plan.t_build
     strain = abs(plan.shear_rate * dt_b)
     d = sheared_displacement(m.pos, m.pos_ref, m.n_own, plan.shear_rate * dt_b, 0.5 * plan.length_y)
-    near = 2.0 * d + strain * (plan.reach + plan.skin + 2.0 * d)
-    stream = d + strain * (0.5 * plan.length_y + plan.skin)
+    extra = 0.0
+    if baro.active:
+        extra = baro.state[MARGIN]
+        extra += abs(seam_growth(baro, t) - plan.le_velocity * dt_b)
+    near = 2.0 * d + strain * (plan.reach + plan.skin + 2.0 * d) + extra
+    stream = d + strain * (0.5 * plan.length_y + plan.skin) + extra
     return near > plan.skin or stream > plan.x_margin
 
 
 @njit(inline="always")
-def refresh(images, plan, t):
+def seam_growth(baro, t):
+    """Strips.seam_growth under a barostat (the box is a new one at every drift): the growth of
+    the unwrapped shift from the build's box at t_build to the current box at t."""
+    st = baro.state
+    now = st[SHIFT_AT] + baro.const[SHEAR_RATE] * st[LENGTH_Y] * (t - st[T_AT])
+    return now - baro.built_unwrapped[0]
+
+
+@njit(inline="always")
+def refresh(images, plan, baro, t):
     """strips.refresh_halo on a rank that is its own neighbour, with the same kernels
     (parallel/rows.py): the copies through the Lees-Edwards seam at dX(t) (its _seam_move:
-    direction -1 is the image one cell up), then the periodic x images."""
+    direction -1 is the image one cell up; under a barostat in the current box), then the
+    periodic x images."""
     pos, vel, angle, spin = images.pos, images.vel, images.angle, images.spin
     if plan.ring:
-        shift = plan.shift_build + plan.le_velocity * (t - plan.t_build)
+        length_y, le_velocity = plan.length_y, plan.le_velocity
+        if baro.active:
+            shift = plan.shift_build + seam_growth(baro, t)
+            length_y = baro.state[LENGTH_Y]
+            le_velocity = baro.const[SHEAR_RATE] * length_y
+        else:
+            shift = plan.shift_build + plan.le_velocity * (t - plan.t_build)
         for direction, sel, wrap, buf in ((-1, images.down_sel, images.down_wrap, images.down_buf),
                                           (1, images.up_sel, images.up_wrap, images.up_buf)):
             s = -float(direction)
-            pack_state(sel, wrap, pos, vel, angle, spin, buf, s * shift, s * plan.length_y, s * plan.le_velocity,
-                       True)
+            pack_state(sel, wrap, pos, vel, angle, spin, buf, s * shift, s * length_y, s * le_velocity, True)
         unpack_state(images.down_buf, images.down_row, pos, vel, angle, spin)
         unpack_state(images.up_buf, images.up_row, pos, vel, angle, spin)
     copy_images(images.image_src, images.image_shift, images.image_row, pos, vel, angle, spin)
@@ -123,7 +151,7 @@ def pick(k, a, b):
 
 
 @njit(inline="always")
-def drift(plan, motion, images, wall, force, torque, moved, s):
+def drift(plan, motion, images, wall, baro, force, torque, moved, s):
     """The integrator's first half (predict, or semi-implicit Euler's kick and drift) with the
     forces of the last step, the pressure wall's drift (Boundary.drift), the rebuild test,
     then the halo refresh at t = s dt (after the list build, in Python, if one is due).
@@ -135,9 +163,11 @@ def drift(plan, motion, images, wall, force, torque, moved, s):
         kick_drift(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
     if wall.pressure:
         top_wall_drift(wall.state, wall.const, wall.lines, m.pos, wall.top_rows)
-    build = rebuild_due(plan, motion, wall, moved, s)
+    if baro.active:
+        barostat_drift(baro.state, baro.const, m.pos, m.n_own, s * plan.dt)
+    build = rebuild_due(plan, motion, wall, baro, moved, s)
     if not build:
-        refresh(images, plan, s * plan.dt)
+        refresh(images, plan, baro, s * plan.dt)
     return build
 
 
@@ -165,6 +195,8 @@ def begin_forces(out):
     if out.point_force.shape[0] > 0:
         out.point_force[:] = 0.0
         out.point_alpha[:] = 0.0
+    if out.contact_log.shape[0] > 0:  # (forces.py gives a new count with each step's log)
+        out.contact_count[0] = 0
 
 
 @njit(inline="always")
@@ -183,14 +215,22 @@ def walls_after_forces(wall, motion, out, force, built):
 
 
 @njit(inline="always")
-def finish(plan, motion, wall, out, force, torque, force_old, torque_old, buf, built):
-    """After the kernel: the body force, the walls' own operation, then the correcting kick
-    with the guard's sums (or the guard's pass). Returns (alarm, predicted displacement^2)."""
+def finish(plan, motion, wall, baro, out, force, torque, force_old, torque_old, buf, built):
+    """After the kernel: the body force, the walls' own operation or the barostat's, then the
+    correcting kick with the guard's sums (or the guard's pass). Returns (alarm, predicted
+    displacement^2); alarm LOG_OVERFLOW (and nothing after the kernel) if the barostat's
+    contact log overflowed."""
     m = motion
     if plan.gravity:
         body_force(m.n_own, m.vel, m.mass, plan.g_x, plan.g_y, force, out.energy)
     if wall.active:
         walls_after_forces(wall, motion, out, force, built)
+    if baro.active:  # Barostat.after_forces on one rank
+        count = out.contact_count[0]
+        if count > out.contact_log.shape[0]:
+            return LOG_OVERFLOW, 0.0
+        c_before = stress_of_log(baro.state, baro.const, out.contact_log, count, m.n_own, m.pos, m.vel, m.mass)
+        barostat_kick(baro.state, baro.const, c_before, out.energy, True)
     if plan.verlet:
         return kick_correct(m.n_own, m.vel, m.spin, force, torque, force_old, torque_old, m.h_m, m.h_j, m.pos,
                             m.pos_ref, plan.dt, out.stats, plan.stop, plan.limit, plan.warned, buf)
@@ -248,20 +288,20 @@ def book(books, out, motion, trace, force, torque, k, s, rows):
 @njit(inline="always")
 def steps(force_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, args):
     plan, motion, images, out, books = Plan(*plan), Motion(*motion), Images(*images), Outputs(*out), Books(*books)
-    wall = Wall(*wall)
+    wall, baro = Wall(*wall[0]), Baro(*wall[1])
     done, alarm, taken = 0, 0, 0
     for k in range(n):
         s = plan.step0 + k + 1
         (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
         old, new = pick(k, hists[0], hists[1])
         if k > 0 or not plan.resume:
-            if drift(plan, motion, images, wall, f_old, t_old, moved, s):
+            if drift(plan, motion, images, wall, baro, f_old, t_old, moved, s):
                 return done, moved, alarm, taken, True
         begin_forces(out)
         force_call(args, old, new, plan.dt, sums_of(f_new, t_new, out))
         take_seam(plan, books, out, k)
         # (resume: this step's lists were built in Python)
-        alarm, moved2 = finish(plan, motion, wall, out, f_new, t_new, f_old, t_old, buf, plan.resume and k == 0)
+        alarm, moved2 = finish(plan, motion, wall, baro, out, f_new, t_new, f_old, t_old, buf, plan.resume and k == 0)
         moved = math.sqrt(moved2)
         done = k + 1
         if alarm:
