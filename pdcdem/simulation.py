@@ -16,7 +16,8 @@ its outputs add recorders; nothing else is built or compiled. The step is the sa
 rank count: forces on each owned grain are summed over neighbours in global-id order, so
 1 and 2 ranks give the same bits. The compiled loop runs the step path's operations in the
 same order, so a run gives the same bits with it or without it; it runs on one rank only (on
-several, the halo exchange and the guard's reduction are every step).
+several, the halo exchange and the guard's reduction are every step), and there takes every
+boundary: fixed, rough and pressure-controlled walls, Lees-Edwards and its barostat.
 """
 from __future__ import annotations
 
@@ -119,7 +120,7 @@ class Simulation:
     time.t_end), `stats` (the last step's contact statistics, reduced over the ranks),
     `wall_force`, `strips` (the decomposition), `box`. Operations: `integrator`,
     `neighbours`, `guard`, `recorders`, `loop` (the compiled step loop: `loop.why_not`, why
-    this run never uses it, None on one rank without a barostat; `loop.steps`, the steps
+    this run never uses it, None on one rank without a test fault; `loop.steps`, the steps
     it took), and `boundary` (operations/walls.py: a pressure-
     controlled top wall or rough walls; operations/barostat.py: a Lees-Edwards barostat; None
     otherwise). Methods marked collective must be called on every

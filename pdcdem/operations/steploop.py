@@ -10,14 +10,16 @@ and a guard's alarm (the loop stops after that step; its recorders then run here
 go through Simulation.step as before, so every result is the step path's, bit for bit.
 
 Which scenes use it: one rank, DEM or DCDEM, open, walled (fixed or pressure-controlled top
-wall, flat or rough walls: the walls' update is physics/wall_motion.py, the kernels
-operations/walls.py calls on the step path, on the same state arrays) or Lees-Edwards, either
-integrator, with any recorders. The step path remains for several ranks (the halo exchange and
-the guard's reduction are every step), a Lees-Edwards barostat (it measures the stress from the
-contact log, rescales the grains and makes a new box, with its seam shift, at every step: all
-in Python, operations/barostat.py), a test fault (it acts in Python between the drift and the
-forces), and every step of a recorder due every step other than the energy ledger and the
-impact trace, whose per-step parts the loop takes itself (`why_not` says which, per scene).
+wall, flat or rough walls) or Lees-Edwards (fixed height or under the barostat), either
+integrator, with any recorders. The walls' and the barostat's per-step updates are kernels on
+state arrays (physics/wall_motion.py, physics/barostat.py) that operations/walls.py and
+operations/barostat.py call on the step path, so both paths run one implementation on one
+state; after a call the Python side has only to remake what is not an array (the barostat's
+Box, the strips' y_top). The step path remains for several ranks (the halo exchange, the
+guard's reduction and the walls' and the barostat's exact sums are reductions every step), a
+test fault (it acts in Python between the drift and the forces), and every step of a recorder
+due every step other than the energy ledger and the impact trace, whose per-step parts the
+loop takes itself (`why_not` says which, per scene).
 """
 from __future__ import annotations
 

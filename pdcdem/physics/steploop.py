@@ -2,15 +2,18 @@
 in the same order, as the step-by-step path (operations/integrator.py, neighbours.py,
 guard.py and the energy ledger's fold), so the same bits.
 
-One step here is: the kick and drift, the pressure-controlled top wall's drift, the rebuild
-test (from the displacement the last guard predicted for this drift, exactly, and the top
-wall's move since the build; in a Lees-Edwards cell the schedule's test in sheared coordinates
-on the drifted positions), the halo refresh of a rank that is its own neighbour (the
-Lees-Edwards images through the seam and the periodic x images), the scene's force kernel
-(the same entry points as forces.py, with the same bundles), the body force, the walls' own
-update (Boundary.after_forces on one rank: the rough walls' sums, the walls' total force, the
-top wall's kick; physics/wall_motion.py), the correcting kick with the guard's sums (or the guard's own pass after semi-implicit Euler), then the
-ledger's fold of the step's terms, its row sums at the steps its trigger names, and the impact
+One step here is: the kick and drift, the pressure-controlled top wall's drift or the
+barostat's rescale of the cell, the rebuild test (from the displacement the last guard
+predicted for this drift, exactly, and the top wall's move since the build; in a Lees-Edwards
+cell the schedule's test in sheared coordinates on the drifted positions, with the barostat's
+margins), the halo refresh of a rank that is its own neighbour (the Lees-Edwards images
+through the seam, in the barostat's current box, and the periodic x images), the scene's
+force kernel (the same entry points as forces.py, with the same bundles), the body force, the
+walls' own update (Boundary.after_forces on one rank: the rough walls' sums, the walls' total
+force, the top wall's kick; physics/wall_motion.py) or the barostat's (its stress from the
+step's contact log, the rescale's work, the height's rate; physics/barostat.py), the
+correcting kick with the guard's sums (or the guard's own pass after semi-implicit Euler),
+then the ledger's fold of the step's terms, its row sums at the steps its trigger names, and the impact
 trace. At a step that needs a list build the loop returns after the drift; Python builds
 the lists (neighbours.py, as the step path does) and calls the loop again to go on from that
 step's forces (`resume`). It stops after a step whose guard raises an alarm (before that
