@@ -222,6 +222,8 @@ class StepLoop:
         nb.predicted_move = moved
         if baro is not None:  # (its state the loop moved in place)
             baro.follow_box()
+            if done:  # the last step's contact log, as forces.py keeps it (ContactForces.contact_log)
+                f.log, f.log_count, f.log_step = log[0], int(log[1][0]), s
             if alarm == kernels.LOG_OVERFLOW:  # Barostat._measure's refusal, at the same step
                 raise RuntimeError(f"step {s}: the contact log overflowed (more contacts than spring slots: "
                                    "raise contact.history_slots)")
