@@ -133,7 +133,9 @@ def test_kept_lists_under_a_barostat_hold_every_pair():
     """A Lees-Edwards cell whose height follows a pressure (operations/barostat.py) while its
     loose pack collapses: the lists, kept across the rescales, hold every pair within range
     and give the forces of fresh lists."""
-    sim = Simulation(load("dense_lees_edwards", output__profiles=False, output__progress=False), COMM)
+    # (the step path: the check wraps compute_forces, which the compiled loop does not call)
+    sim = Simulation(load("dense_lees_edwards", output__profiles=False, output__progress=False), COMM,
+                     compiled_loop=False)
     seen = check_with_fresh_lists(sim)
     missing, steps = [], 300
     for _ in range(steps):
