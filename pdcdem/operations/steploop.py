@@ -9,12 +9,17 @@ recorder names it, Recorder.loop_due), the end of the run() call or of a progres
 and a guard's alarm (the loop stops after that step; its recorders then run here). Those steps
 go through Simulation.step as before, so every result is the step path's, bit for bit.
 
-Which scenes use it: one rank, DEM or DCDEM, open, walled or Lees-Edwards, either integrator,
-with any recorders. The step path remains for several ranks (the halo exchange and the guard's
-reduction are every step), a pressure-controlled wall or rough walls (operations/walls.py
-moves the wall in Python every step), a test fault (it acts in Python between the drift and the
-forces), and every step of a recorder due every step other than the energy ledger and the
-impact trace, whose per-step parts the loop takes itself (`why_not` says which, per scene).
+Which scenes use it: one rank, DEM or DCDEM, open, walled (fixed or pressure-controlled top
+wall, flat or rough walls) or Lees-Edwards (fixed height or under the barostat), either
+integrator, with any recorders. The walls' and the barostat's per-step updates are kernels on
+state arrays (physics/wall_motion.py, physics/barostat.py) that operations/walls.py and
+operations/barostat.py call on the step path, so both paths run one implementation on one
+state; after a call the Python side has only to remake what is not an array (the barostat's
+Box, the strips' y_top). The step path remains for several ranks (the halo exchange, the
+guard's reduction and the walls' and the barostat's exact sums are reductions every step), a
+test fault (it acts in Python between the drift and the forces), and every step of a recorder
+due every step other than the energy ledger and the impact trace, whose per-step parts the
+loop takes itself (`why_not` says which, per scene).
 """
 from __future__ import annotations
 
@@ -22,17 +27,22 @@ import time
 
 import numpy as np
 
-from ..forces import _NO_LOG, _NO_POINTS
+from ..forces import _NO_LOG, _NO_POINTS, LOG_SPARE
 from ..physics import steploop as kernels
 from ..parallel.rows import STATE_WIDTH
-from ..physics.bundles import STATS_SIZE
+from ..physics import barostat as bk
+from ..physics.bundles import LOG_WIDTH, STATS_SIZE
 from ..physics.ledger import ENERGY_TERMS
+from ..physics.wall_motion import CONST_SIZE, STATE_SIZE
+from .barostat import Barostat
+from .walls import Boundary
 
 # steps per call at most, and about the wall time per call at most: between calls Python
 # sees a stop signal (SIGTERM) and draws the progress bar
 CHUNK = 4096
 CALL_SECONDS = 0.2
 _NO_TRACE = np.zeros((0, 0, kernels.TRACE_WIDTH))
+_NO_ROWS = np.zeros(0, np.int64)
 
 
 class StepLoop:
@@ -61,8 +71,6 @@ class StepLoop:
     def _why_not(sim) -> str | None:
         if sim.strips.size > 1:
             return "several ranks: the halo exchange and the guard's reduction are every step"
-        if sim.boundary is not None:
-            return "a pressure-controlled wall or rough walls: operations/walls.py moves the wall every step"
         if sim.fault is not None:
             return "a test fault: it acts between the drift and the forces"
         return None
@@ -97,12 +105,25 @@ class StepLoop:
         none = (np.zeros(0, np.int64), np.zeros(0), np.zeros((0, STATE_WIDTH)), 0)
         images = (asm.pos, asm.vel, asm.angle, asm.spin, *links.get(-1, none), *links.get(1, none),
                   plan.image_src, plan.image_shift, len(asm) - len(plan.image_src))
+        # the walls' and the barostat's bundles (their types the same with or without them: one
+        # compiled loop per force kernel)
+        b = sim.boundary
+        wall = (False, False, False, np.zeros(STATE_SIZE), np.zeros(CONST_SIZE), sim.walls, _NO_ROWS, _NO_ROWS,
+                _NO_ROWS, np.zeros((0, 2)))
+        baro = (False, np.zeros(bk.STATE_SIZE), np.zeros(bk.CONST_SIZE), np.zeros(1))
+        if isinstance(b, Boundary):  # the rows of the wall grains, fixed between builds, as Boundary finds them
+            wall = (True, b.pressure, b.rough, b.motion, b.const, sim.walls, *b.rough_rows(g), b.top_rows(g), b.force)
+        elif isinstance(b, Barostat):  # the box of this build
+            built = plan.box
+            b.const[bk.BUILT_LENGTH_Y] = built.length_y
+            baro = (True, b.motion, b.const, np.array([built.le_unwrapped(sim.neighbours.t_build)]))
+        wall = (wall, baro)
         surface = None
         if sim.dcdem:  # its `placed` flags are cleared by the loop at each step
             table_c, table_s = f.point_table
             surface = (asm.points, table_c, table_s, np.zeros(len(asm), np.uint8), f.weight_exponent, f.measure,
                        f.candidate)
-        self._fixed_for, self._fixed_bundles = asm, (motion, images, surface)
+        self._fixed_for, self._fixed_bundles = asm, (motion, images, wall, surface)
         return self._fixed_bundles
 
     def run(self, m: int) -> int:
@@ -153,8 +174,15 @@ class StepLoop:
         points = _NO_POINTS
         if sim.dcdem and any(getattr(r, "wants_point_forces", False) for r in sim.recorders):
             points = (np.zeros((n, sim.n_points, 2)), np.zeros((n, sim.n_points)))
-        out = (sim.contact_points, *points, sim.wall_force, sim.wall_sum, f._stats, f._energy, *_NO_LOG)
-        box, ring = sim.box, bool(sim.strips.ring)
+        log = _NO_LOG
+        baro = sim.boundary if isinstance(sim.boundary, Barostat) else None
+        if baro is not None:  # the barostat reads the contact log of every step (forces.py's buffers)
+            log = (np.empty((n * sim.slots + LOG_SPARE, LOG_WIDTH)), np.zeros(1, np.int64))
+            baro.motion[bk.SHIFT_AT], baro.motion[bk.T_AT] = sim.box.shift_at, sim.box.t_at
+        out = (sim.contact_points, *points, sim.wall_force, sim.wall_sum, f._stats, f._energy, *log)
+        # the Lees-Edwards link's box: the one of the last build (under a barostat the box changes
+        # at every drift; the loop follows it in the barostat's state)
+        box, ring = (sim.box if baro is None else sim.plan.box), bool(sim.strips.ring)
         gravity = f.gravity or (0.0, 0.0)
         step0 = sim.step_count - 1 if resume else sim.step_count
         plan = (float(sim.dt), int(step0), bool(resume), bool(verlet), float(nb.skin), ring, float(box.le_velocity),
@@ -162,7 +190,7 @@ class StepLoop:
                 f.gravity is not None, float(gravity[0]), float(gravity[1]), float(sim.stop_signal),
                 float(guard.overlap_limit), bool(guard.warned_lost_centre), float(box.shear_rate), float(sim.reach),
                 float(nb.x_margin))
-        motion, images, surface = self._fixed(sim)
+        motion, images, wall, surface = self._fixed(sim)
         next_row = np.array([ledger.next_row], np.int64)
         stride, first = int(ledger.stride), int(ledger.planned_last)
         # room for the ledger's rows of these steps: its trigger is Periodic(stride) | FromStep(first)
@@ -172,7 +200,7 @@ class StepLoop:
         tracers = [r for r in sim.recorders if getattr(r, "loop_trace", False)]
         trace = np.empty((m, n, kernels.TRACE_WIDTH)) if tracers else _NO_TRACE
         moved = 0.0 if resume else float(nb.predicted_move)  # (resume: the step's test is taken)
-        common = (m, moved, plan, motion, images, forces, hists, out, guard.buf, books, trace, f._rows)
+        common = (m, moved, plan, motion, images, wall, forces, hists, out, guard.buf, books, trace, f._rows)
         if sim.dcdem:
             done, moved, alarm, taken, drifted = self.kernel(*common, surface, f._lists, *f._walls, f._law_t)
         else:
@@ -192,6 +220,15 @@ class StepLoop:
             sim.point_force, sim.point_alpha = points
         sim._stats_local, sim.energy_terms, sim.stats, sim._checked = f._stats, f._energy, f._stats, None
         nb.predicted_move = moved
+        if baro is not None:  # (its state the loop moved in place)
+            baro.follow_box()
+            if done:  # the last step's contact log, as forces.py keeps it (ContactForces.contact_log)
+                f.log, f.log_count, f.log_step = log[0], int(log[1][0]), s
+            if alarm == kernels.LOG_OVERFLOW:  # Barostat._measure's refusal, at the same step
+                raise RuntimeError(f"step {s}: the contact log overflowed (more contacts than spring slots: "
+                                   "raise contact.history_slots)")
+        elif sim.boundary is not None and sim.boundary.pressure:
+            sim.strips.y_top = sim.boundary.y
         books = kernels.Books(*books)
         ledger.take_rows(books.row_step[:taken], books.row_now[:taken], books.row_run[:taken], sim.dt)
         ledger.next_row = int(next_row[0])

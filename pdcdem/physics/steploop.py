@@ -2,13 +2,18 @@
 in the same order, as the step-by-step path (operations/integrator.py, neighbours.py,
 guard.py and the energy ledger's fold), so the same bits.
 
-One step here is: the kick and drift, the rebuild test (from the displacement the last guard
-predicted for this drift, exactly; in a Lees-Edwards cell the schedule's test in sheared
-coordinates on the drifted positions), the halo refresh of a rank that is its own neighbour (the
-Lees-Edwards images through the seam and the periodic x images), the scene's force kernel
-(the same entry points as forces.py, with the same bundles), the body force, the correcting
-kick with the guard's sums (or the guard's own pass after semi-implicit Euler), then the
-ledger's fold of the step's terms, its row sums at the steps its trigger names, and the impact
+One step here is: the kick and drift, the pressure-controlled top wall's drift or the
+barostat's rescale of the cell, the rebuild test (from the displacement the last guard
+predicted for this drift, exactly, and the top wall's move since the build; in a Lees-Edwards
+cell the schedule's test in sheared coordinates on the drifted positions, with the barostat's
+margins), the halo refresh of a rank that is its own neighbour (the Lees-Edwards images
+through the seam, in the barostat's current box, and the periodic x images), the scene's
+force kernel (the same entry points as forces.py, with the same bundles), the body force, the
+walls' own update (Boundary.after_forces on one rank: the rough walls' sums, the walls' total
+force, the top wall's kick; physics/wall_motion.py) or the barostat's (its stress from the
+step's contact log, the rescale's work, the height's rate; physics/barostat.py), the
+correcting kick with the guard's sums (or the guard's own pass after semi-implicit Euler),
+then the ledger's fold of the step's terms, its row sums at the steps its trigger names, and the impact
 trace. At a step that needs a list build the loop returns after the drift; Python builds
 the lists (neighbours.py, as the step path does) and calls the loop again to go on from that
 step's forces (`resume`). It stops after a step whose guard raises an alarm (before that
@@ -30,6 +35,8 @@ from .guard import guard_pass
 from .integrate import kick_correct, kick_drift, predict
 from .ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, body_force, fold, kinetic_energy, read_back
 from .neighbours import sheared_displacement
+from .barostat import LENGTH_Y, MARGIN, SHEAR_RATE, SHIFT_AT, T_AT, barostat_drift, barostat_kick, stress_of_log
+from .wall_motion import MOVED, TOP, Y, Y_BUILD, rough_sums, top_wall_drift, top_wall_kick, wall_totals
 from ..parallel.rows import copy_images, pack_state, unpack_state
 
 # scalars of the loop: dt, the step before the first (resume: whose drift and list build are
@@ -55,49 +62,84 @@ Outputs = namedtuple("Outputs", "contact_points point_force point_alpha wall_for
 # kinetic energy and the running sums, read back
 # (seam_energy: the Lees-Edwards folds of a list build, booked at the resumed step)
 Books = namedtuple("Books", "run seam next_row stride first_every row_step row_now row_run seam_energy")
+# the walls' own operation (operations/walls.py; physics/wall_motion.py): whether the scene has
+# it, a pressure-controlled top wall, rough walls; the top wall's state and constants, the
+# wall lines, the rows of the wall grains and the wall of each, the rows of the top wall's
+# grains, and the walls' total force read back (Boundary.force)
+Wall = namedtuple("Wall", "active pressure rough state const lines rough_rows rough_wall top_rows force")
+# a Lees-Edwards barostat (operations/barostat.py; physics/barostat.py): whether the scene has
+# one, its state and constants, and the unwrapped shift of the last build's box at its build,
+# [built.le_unwrapped(t_build)]
+Baro = namedtuple("Baro", "active state const built_unwrapped")
 
 # columns of the impact trace per step and grain, ImpactRecorder's: gid, pos, vel, spin,
 # force, torque, surface points in contact, radius, mass
 TRACE_WIDTH = 12
+# the loop's alarm when the barostat's contact log overflowed (the guard's alarms are 1)
+LOG_OVERFLOW = 2
 
 
 @njit(inline="always")
-def rebuild_due(plan, motion, moved, s):
+def rebuild_due(plan, motion, wall, baro, moved, s):
     """NeighbourSchedule.rebuild_due for step s, after its drift: from the displacement the
-    last guard predicted, or in a Lees-Edwards cell its _sheared_due."""
+    last guard predicted (and the top wall's move since the build), or in a Lees-Edwards cell
+    its _sheared_due."""
     if plan.ring:
-        return sheared_due(plan, motion, s)
+        return sheared_due(plan, motion, baro, s)
+    if wall.active:
+        moved = max(moved, wall.state[MOVED])
     seam = 0.0  # (the step path's seam term: 0 without the ring)
     return 2.0 * moved + seam > plan.skin
 
 
 @njit(inline="always")
-def sheared_due(plan, motion, s):
-    """NeighbourSchedule._sheared_due at t = s dt, with its operations in its order. Its
-    `extra` terms are 0 in the loop's cells: no barostat, and in a box of fixed height dX
-    grows by exactly the flow's gamma_dot L_y dt_b (strips.seam_growth, the same product)."""
+def sheared_due(plan, motion, baro, s):
+    """NeighbourSchedule._sheared_due at t = s dt, with its operations in its order, in the box
+    of the last build (plan's L_y and jump velocity). Its `extra` is 0 in a box of fixed height
+    (dX grows by exactly the flow's gamma_dot L_y dt_b, strips.seam_growth's same product; +0.0
+    changes no bit); under a barostat, the rescale's margin and dX's growth beyond the flow's."""
     m = motion
-    dt_b = s * plan.dt - plan.t_build
+    t = s * plan.dt
+    dt_b = t - plan.t_build
     strain = abs(plan.shear_rate * dt_b)
     d = sheared_displacement(m.pos, m.pos_ref, m.n_own, plan.shear_rate * dt_b, 0.5 * plan.length_y)
-    near = 2.0 * d + strain * (plan.reach + plan.skin + 2.0 * d)
-    stream = d + strain * (0.5 * plan.length_y + plan.skin)
+    extra = 0.0
+    if baro.active:
+        extra = baro.state[MARGIN]
+        extra += abs(seam_growth(baro, t) - plan.le_velocity * dt_b)
+    near = 2.0 * d + strain * (plan.reach + plan.skin + 2.0 * d) + extra
+    stream = d + strain * (0.5 * plan.length_y + plan.skin) + extra
     return near > plan.skin or stream > plan.x_margin
 
 
 @njit(inline="always")
-def refresh(images, plan, t):
+def seam_growth(baro, t):
+    """Strips.seam_growth under a barostat (the box is a new one at every drift): the growth of
+    the unwrapped shift from the build's box at t_build to the current box at t."""
+    st = baro.state
+    now = st[SHIFT_AT] + baro.const[SHEAR_RATE] * st[LENGTH_Y] * (t - st[T_AT])
+    return now - baro.built_unwrapped[0]
+
+
+@njit(inline="always")
+def refresh(images, plan, baro, t):
     """strips.refresh_halo on a rank that is its own neighbour, with the same kernels
     (parallel/rows.py): the copies through the Lees-Edwards seam at dX(t) (its _seam_move:
-    direction -1 is the image one cell up), then the periodic x images."""
+    direction -1 is the image one cell up; under a barostat in the current box), then the
+    periodic x images."""
     pos, vel, angle, spin = images.pos, images.vel, images.angle, images.spin
     if plan.ring:
-        shift = plan.shift_build + plan.le_velocity * (t - plan.t_build)
+        length_y, le_velocity = plan.length_y, plan.le_velocity
+        if baro.active:
+            shift = plan.shift_build + seam_growth(baro, t)
+            length_y = baro.state[LENGTH_Y]
+            le_velocity = baro.const[SHEAR_RATE] * length_y
+        else:
+            shift = plan.shift_build + plan.le_velocity * (t - plan.t_build)
         for direction, sel, wrap, buf in ((-1, images.down_sel, images.down_wrap, images.down_buf),
                                           (1, images.up_sel, images.up_wrap, images.up_buf)):
             s = -float(direction)
-            pack_state(sel, wrap, pos, vel, angle, spin, buf, s * shift, s * plan.length_y, s * plan.le_velocity,
-                       True)
+            pack_state(sel, wrap, pos, vel, angle, spin, buf, s * shift, s * length_y, s * le_velocity, True)
         unpack_state(images.down_buf, images.down_row, pos, vel, angle, spin)
         unpack_state(images.up_buf, images.up_row, pos, vel, angle, spin)
     copy_images(images.image_src, images.image_shift, images.image_row, pos, vel, angle, spin)
@@ -112,18 +154,23 @@ def pick(k, a, b):
 
 
 @njit(inline="always")
-def drift(plan, motion, images, force, torque, moved, s):
+def drift(plan, motion, images, wall, baro, force, torque, moved, s):
     """The integrator's first half (predict, or semi-implicit Euler's kick and drift) with the
-    forces of the last step, the rebuild test, then the halo refresh at t = s dt (after the
-    list build, in Python, if one is due). Returns whether the build is due."""
+    forces of the last step, the pressure wall's drift (Boundary.drift), the rebuild test,
+    then the halo refresh at t = s dt (after the list build, in Python, if one is due).
+    Returns whether the build is due."""
     m = motion
     if plan.verlet:
         predict(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
     else:
         kick_drift(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
-    build = rebuild_due(plan, motion, moved, s)
+    if wall.pressure:
+        top_wall_drift(wall.state, wall.const, wall.lines, m.pos, wall.top_rows)
+    if baro.active:
+        barostat_drift(baro.state, baro.const, m.pos, m.n_own, s * plan.dt)
+    build = rebuild_due(plan, motion, wall, baro, moved, s)
     if not build:
-        refresh(images, plan, s * plan.dt)
+        refresh(images, plan, baro, s * plan.dt)
     return build
 
 
@@ -151,15 +198,42 @@ def begin_forces(out):
     if out.point_force.shape[0] > 0:
         out.point_force[:] = 0.0
         out.point_alpha[:] = 0.0
+    if out.contact_log.shape[0] > 0:  # (forces.py gives a new count with each step's log)
+        out.contact_count[0] = 0
 
 
 @njit(inline="always")
-def finish(plan, motion, out, force, torque, force_old, torque_old, buf):
-    """After the kernel: the body force, then the correcting kick with the guard's sums (or
-    the guard's pass). Returns (alarm, predicted displacement^2)."""
+def walls_after_forces(wall, motion, out, force, built):
+    """Boundary.after_forces on one rank: at a build step the top wall's move is counted
+    from here, the wall grains' forces and power into the walls' sums, the walls' total
+    force, then the top wall's velocity."""
+    if built:
+        wall.state[Y_BUILD] = wall.state[Y]
+        wall.state[MOVED] = 0.0
+    if wall.rough:
+        rough_sums(wall.rough_rows, wall.rough_wall, force, motion.vel, out.wall_sum, out.energy)
+    wall_totals(out.wall_sum, wall.force)
+    if wall.pressure:
+        top_wall_kick(wall.state, wall.const, wall.force[TOP, 1], wall.lines, motion.vel, wall.top_rows)
+
+
+@njit(inline="always")
+def finish(plan, motion, wall, baro, out, force, torque, force_old, torque_old, buf, built):
+    """After the kernel: the body force, the walls' own operation or the barostat's, then the
+    correcting kick with the guard's sums (or the guard's pass). Returns (alarm, predicted
+    displacement^2); alarm LOG_OVERFLOW (and nothing after the kernel) if the barostat's
+    contact log overflowed."""
     m = motion
     if plan.gravity:
         body_force(m.n_own, m.vel, m.mass, plan.g_x, plan.g_y, force, out.energy)
+    if wall.active:
+        walls_after_forces(wall, motion, out, force, built)
+    if baro.active:  # Barostat.after_forces on one rank
+        count = out.contact_count[0]
+        if count > out.contact_log.shape[0]:
+            return LOG_OVERFLOW, 0.0
+        c_before = stress_of_log(baro.state, baro.const, out.contact_log, count, m.n_own, m.pos, m.vel, m.mass)
+        barostat_kick(baro.state, baro.const, c_before, out.energy, True)
     if plan.verlet:
         return kick_correct(m.n_own, m.vel, m.spin, force, torque, force_old, torque_old, m.h_m, m.h_j, m.pos,
                             m.pos_ref, plan.dt, out.stats, plan.stop, plan.limit, plan.warned, buf)
@@ -201,34 +275,51 @@ def book(books, out, motion, trace, force, torque, k, s, rows):
     return rows
 
 
-# ---- the entry points, one per force kernel: dem_steps here, dem_walls_steps in
-# steploop_walls.py, dcdem_steps and dcdem_walls_steps in steploop_dcdem.py (numba compiles,
-# and a scene imports, only its own kernel's: a loop that took the kernel as an argument
-# would not be cached). Each runs up to n steps and returns
-# (steps done, the predicted displacement for the next rebuild test, alarm, rows taken, and
-# whether the step after those is drifted and waits for its list build).
+# ---- the step body and its entry points. The body is one function, inlined into each entry
+# point with the scene's force call as a compile-time argument (a global kernel passed inside
+# compiled code, so numba types it as that one function). Each entry point is cached and
+# names only its own kernel: dem_steps here, dem_walls_steps in steploop_walls.py, dcdem_steps
+# and dcdem_walls_steps in steploop_dcdem.py (a scene imports and compiles only its own; an
+# entry point that took the kernel as a Python argument would not be cached). `args` is the
+# force call's own bundles, passed through. Each runs up to n steps and returns (steps done,
+# the predicted displacement for the next rebuild test, alarm, rows taken, and whether the step
+# after those is drifted and waits for its list build).
 # forces: ((force, torque), (force, torque)), the two pairs velocity Verlet swaps each step
 # (semi-implicit Euler uses the first); hists: two History tuples, swapped each step as
 # forces.py swaps the spring lists; buf: the guard's buffer.
 
-@njit(cache=True)
-def dem_steps(n, moved, plan, motion, images, forces, hists, out, buf, books, trace, rows, lists, law):
+@njit(inline="always")
+def steps(force_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, args):
     plan, motion, images, out, books = Plan(*plan), Motion(*motion), Images(*images), Outputs(*out), Books(*books)
+    wall, baro = Wall(*wall[0]), Baro(*wall[1])
     done, alarm, taken = 0, 0, 0
     for k in range(n):
         s = plan.step0 + k + 1
         (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
         old, new = pick(k, hists[0], hists[1])
         if k > 0 or not plan.resume:
-            if drift(plan, motion, images, f_old, t_old, moved, s):
+            if drift(plan, motion, images, wall, baro, f_old, t_old, moved, s):
                 return done, moved, alarm, taken, True
         begin_forces(out)
-        dem_forces(rows, lists, law, old, new, plan.dt, sums_of(f_new, t_new, out))
+        force_call(args, old, new, plan.dt, sums_of(f_new, t_new, out))
         take_seam(plan, books, out, k)
-        alarm, moved2 = finish(plan, motion, out, f_new, t_new, f_old, t_old, buf)
+        # (resume: this step's lists were built in Python)
+        alarm, moved2 = finish(plan, motion, wall, baro, out, f_new, t_new, f_old, t_old, buf, plan.resume and k == 0)
         moved = math.sqrt(moved2)
         done = k + 1
         if alarm:
             break
         taken = book(books, out, motion, trace, f_new, t_new, k, s, taken)
     return done, moved, alarm, taken, False
+
+
+@njit(inline="always")
+def dem_call(args, old, new, dt, sums):
+    rows, lists, law = args
+    dem_forces(rows, lists, law, old, new, dt, sums)
+
+
+@njit(cache=True)
+def dem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, lists, law):
+    return steps(dem_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
+                 (rows, lists, law))
