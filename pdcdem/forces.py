@@ -17,6 +17,7 @@ from .contact.law import law_array
 from .physics import history
 from .physics.bundles import LOG_WIDTH, STATS_SIZE, History, Lists, Rows, Sums, Surface, Walls
 from .physics.ledger import accumulator, body_force
+from .physics.neighbours import spring_slots
 from .state import resized
 
 assert Sums._fields == ("force", "torque", "contact_points", "point_force", "point_alpha", "wall_force", "wall_sum",
@@ -25,6 +26,7 @@ MEASURES = ("paper", "partner", "symmetric")
 CANDIDATES = ("ds", "ds_plus_overlap")
 _NO_POINTS = (np.zeros((0, 1, 2)), np.zeros((0, 1)))
 _NO_LOG = (np.zeros((0, LOG_WIDTH)), np.zeros(1, np.int64))
+_NO_SLOTS = np.zeros(0, np.int32)
 LOG_SPARE = 64  # contact-log rows beyond n_own x history slots (a full spring list still logs)
 
 
@@ -84,8 +86,11 @@ class ContactForces:
         self._rows = tuple(Rows(n_own=n_own, pos=asm.pos, vel=asm.vel, angle=asm.angle, spin=asm.spin,
                                 radius=asm.radius, mass=asm.mass, gid=asm.gid, vel_jump=vel_jump))
         if lists is not None:
-            _, index, owner, touching = lists
-            self._lists = tuple(Lists(owner=owner, index=index, touching=touching))
+            start, index, owner, touching = lists
+            # the DEM kernel's spring map lives as long as the lists it indexes
+            slot = _NO_SLOTS if self.dcdem else spring_slots(start, index, asm.gid)
+            self._lists = tuple(Lists(owner=owner, index=index, touching=touching, slot=slot,
+                                      kept=np.zeros(0 if self.dcdem else n_own, np.int32)))
         self._walls = (tuple(Walls(lines=sim.walls, near=near)),) if self.walls else ()
 
     def compute(self, sim, dt_hist: float):

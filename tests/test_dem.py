@@ -141,3 +141,36 @@ def test_retired_keys_say_what_replaced_them():
         _scn.load("shear_cell", ["dcdem.history_slots=10"])
     with _pytest.raises(_scn.SceneError, match="symmetrise' was removed"):
         _scn.load("shear_cell", ["dcdem.symmetrise=true"])
+
+
+def test_spring_map_gives_the_bits_of_the_plain_scan(monkeypatch):
+    """The DEM kernel finds last step's spring of a contact through the list entry's slot
+    (neighbours.spring_slots, physics/dem.py) and skips the search for ended springs of a grain
+    that kept them all. A dense sheared pack under the barostat, where springs continue, start
+    and end every step, runs to the same bits as with every spring found by the plain scan."""
+    from mpi4py import MPI as _MPI
+    from helpers import load, used_slots
+    from pdcdem import forces
+    from pdcdem.physics.ledger import EN_SPRINGS_DROPPED
+    from pdcdem.physics.neighbours import SLOT_SCAN, spring_slots
+    from pdcdem.simulation import Simulation as _Sim
+
+    def run():
+        sim = _Sim(load("dense_lees_edwards", scene__method="dem", output__progress=False), _MPI.COMM_SELF)
+        sim.run(100)
+        g = sim.grains
+        return sim, (g.pos, g.vel, g.spin, used_slots(g.h_n, g.h_partner), used_slots(g.h_n, g.h_xi), sim.ledger.run)
+
+    mapped, state = run()
+    slot = mapped.forces._lists[3]
+    assert np.sum(slot >= 0) > 1.5 * len(mapped.grains)  # springs recalled through the map
+    assert np.any(mapped.ledger.run[EN_SPRINGS_DROPPED])  # and springs ended on the way
+    monkeypatch.setattr(forces, "spring_slots", lambda start, index, gid: np.full(len(index), SLOT_SCAN, np.int32))
+    _, scanned = run()
+    for x, y in zip(state, scanned):
+        assert np.array_equal(x, y)
+    # a grain whose list names one partner twice (a grain and its periodic image) always scans
+    start = np.array([0, 3, 5, 6])
+    gid = np.array([0, 1, 2, 7, 7, 9])
+    index = np.array([1, 3, 4, 2, 5, 0])  # grain 0 lists gids 1, 7, 7
+    assert spring_slots(start, index, gid).tolist() == [SLOT_SCAN] * 3 + [-1] * 3

@@ -21,9 +21,11 @@ Rows = namedtuple("Rows", "n_own pos vel angle spin radius mass gid vel_jump")
 # DCDEM surface points: the rigid point table (cos, sin), the points placed this step and
 # their flags, and the method's choices (weight exponent q, overlap measure, candidate radius)
 Surface = namedtuple("Surface", "points table_c table_s placed weight_exponent measure candidate")
-# Neighbour lists read flat: the owned grain and the listed row of each entry, and a buffer
-# for the entries that may touch (as long as the lists)
-Lists = namedtuple("Lists", "owner index touching")
+# Neighbour lists read flat: the owned grain and the listed row of each entry, a buffer for
+# the entries that may touch (as long as the lists), the DEM kernel's map from each entry to
+# its spring's slot of the last step (neighbours.spring_slots; empty for DCDEM) and its count
+# per owned grain of the springs it continued this step (scratch)
+Lists = namedtuple("Lists", "owner index touching slot kept")
 # Flat walls (n_walls, 4): (y_w, inward normal +1/-1, x velocity, y velocity); `near` the
 # owned grains that can reach a wall before the next list build
 Walls = namedtuple("Walls", "lines near")

@@ -10,10 +10,16 @@ import math
 from numba import njit
 
 from ..contact.law import contact, damping_n, law_of, reduced_mass, sliding
-from .bundles import (ST_CONTACTS, ST_OVERFLOW, History, Lists, Rows, Sums, begin_step, log_contact, note_overlap,
+from .bundles import (ST_CONTACTS, ST_MAX_OVERLAP, ST_OVERFLOW, History, Lists, Rows, Sums, begin_step, log_contact, note_overlap,
                       note_seam_work)
-from .history import note_dropped, recall, store
+from .history import append_slot, find_slot, note_dropped
 from .ledger import note_energy
+from .neighbours import SLOT_SCAN
+
+# note_overlap's division is skipped where overlap < max fraction x r_min x NEAR_MAX: the
+# margin is far above the round-off of the product and the division, so no contact whose
+# fraction reaches the maximum is skipped
+NEAR_MAX = 1.0 - 1e-9
 
 
 @njit(cache=True)
@@ -36,12 +42,27 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
     pairs do not touch (~5% do in the dilute shear cell): a first flat pass over the entries
     keeps those that may, without the branch per grain of a loop over each grain's list,
     whose unpredictable exit is costly. The kept entries are in list order, so each grain's
-    forces are summed in global-id order."""
+    forces are summed in global-id order.
+
+    A contact's spring is recalled through lists.slot, the slot the entry's spring took in
+    the spring lists this kernel wrote last step (which are `old` now), checked against its
+    partner there: the plain scan of the grain's slots (history.recall) only for a contact
+    new since last step, a slot not confirmed, or a grain marked SLOT_SCAN. A grain's list
+    names each partner once (else SLOT_SCAN), so its old lists hold at most one spring per
+    partner, and the confirmed slot is the one the scan would find. lists.kept counts the
+    springs each grain continued: when that is all its old springs, none ended, and the
+    ledger's search for ended ones (history.note_dropped) is skipped for it."""
+    # every array taken out of its bundle here, once: taken out inside the loops, numba counts
+    # a reference to it per contact (a call each way)
     pos, vel, spin, radius, mass, gid = rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid
-    owner, index, touching = lists.owner, lists.index, lists.touching
+    vel_jump = rows.vel_jump
+    owner, index, touching, slot, kept = lists.owner, lists.index, lists.touching, lists.slot, lists.kept
     force, torque, stats, energy = sums.force, sums.torque, sums.stats, sums.energy
+    log_rows, log_count = sums.contact_log, sums.contact_count
+    o_count, o_partner, o_point, o_xi = old.count, old.partner, old.point, old.xi
+    n_count, n_partner, n_point, n_xi, n_weight = new.count, new.partner, new.point, new.xi, new.weight
     n_own = rows.n_own
-    log = sums.contact_log.shape[0] > 0  # the contact log is kept only at steps that record it
+    log = log_rows.shape[0] > 0  # the contact log is kept only at steps that record it
     n_touch = 0
     for s in range(len(index)):
         a, b = owner[s], index[s]
@@ -54,6 +75,8 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         n_touch += not (ex * ex + ey * ey > 1.000001 * r_sum * r_sum)
     force[:n_own] = 0.0
     torque[:n_own] = 0.0
+    kept[:n_own] = 0
+    contacts = 0
     for c in range(n_touch):
         s = touching[c]
         a, b = owner[s], index[s]
@@ -63,7 +86,9 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         r_sum = radius[a] + radius[b]
         d = math.sqrt(d2)
         overlap = r_sum - d
+        mapped = slot[s]
         if overlap <= 0.0:
+            slot[s] = min(mapped, -1)  # no spring stored (SLOT_SCAN stays)
             continue
         if d > 0.0:
             nx, ny = ex / d, ey / d  # outward normal of A, towards B
@@ -82,22 +107,33 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         vn = rvx * nx + rvy * ny
         vt = (rvx * tx + rvy * ty) + spin_part
         c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
-        xi_old = recall(old, a, gid[b], -1)
+        g = gid[b]
+        k = mapped
+        if not (0 <= k < o_count[a] and o_partner[a, k] == g and o_point[a, k] == -1):
+            k = find_slot(o_count, o_partner, o_point, a, g, -1)
+        xi_old = o_xi[a, k] if k >= 0 else 0.0
         fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
-        if not store(new, a, gid[b], -1, xi, 1.0):
+        stored = append_slot(n_count, n_partner, n_point, n_xi, n_weight, a, g, -1, xi, 1.0)
+        if stored < 0:
             stats[ST_OVERFLOW] += 1
+        if mapped != SLOT_SCAN:
+            slot[s] = stored
+            kept[a] += stored >= 0 and k >= 0
         fx = -fn * nx + ft * tx
         if log:
-            log_contact(sums.contact_log, sums.contact_count, gid[a], gid[b], lever_a * nx, lever_a * ny, nx, ny,
+            log_contact(log_rows, log_count, gid[a], g, lever_a * nx, lever_a * ny, nx, ny,
                         fn, ft, 1.0, sliding(law, c_n, fn, xi_old + vt * dt, vt), -1)
         force[a, 0] += fx
         force[a, 1] += -fn * ny + ft * ty
         torque[a] += lever_a * ft
-        stats[ST_CONTACTS] += 1
+        contacts += 1
         # each pair is seen from both sides: half its energy terms on each
         note_energy(energy, 0.5, u, p, stick, slip)
-        note_seam_work(energy, rows.vel_jump, b, fx)
-        note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
+        note_seam_work(energy, vel_jump, b, fx)
+        r_min = min(radius[a], radius[b])
+        if overlap >= stats[ST_MAX_OVERLAP] * r_min * NEAR_MAX:  # else it cannot be the largest fraction
+            note_overlap(stats, overlap, r_min, gid[a])
+    stats[ST_CONTACTS] += contacts  # (a count: the same float as adding 1 per contact)
     for a in range(n_own):
-        if old.count[a]:
+        if o_count[a] != kept[a]:
             note_dropped(a, old, new, False, law, energy)

@@ -37,8 +37,15 @@ def recall(old, a, partner, point):
 @njit(inline="always")
 def recall_slot(old, a, partner, point):
     """The slot of grain a's spring with (partner, point) in the old lists, -1 if none (recall)."""
-    for s in range(old.count[a]):
-        if old.partner[a, s] == partner and old.point[a, s] == point:
+    return find_slot(old.count, old.partner, old.point, a, partner, point)
+
+
+@njit(inline="always")
+def find_slot(count, partners, points, a, partner, point):
+    """recall_slot on the History's arrays (a kernel that takes them out of the bundle once,
+    before its loops, spares the reference counting of taking them out in the loop)."""
+    for s in range(count[a]):
+        if partners[a, s] == partner and points[a, s] == point:
             return s
     return -1
 
@@ -47,15 +54,22 @@ def recall_slot(old, a, partner, point):
 def store(new, a, partner, point, xi, weight):
     """Append a slot; returns False when the grain's slots are full. weight: the spring's share
     of its contact's energy in the ledger (1 for DEM; alpha_i / sum alpha for a DCDEM point)."""
-    s = new.count[a]
-    if s >= new.partner.shape[1]:
-        return False
-    new.partner[a, s] = partner
-    new.point[a, s] = point
-    new.xi[a, s] = xi
-    new.weight[a, s] = weight
-    new.count[a] = s + 1
-    return True
+    return append_slot(new.count, new.partner, new.point, new.xi, new.weight, a, partner, point, xi, weight) >= 0
+
+
+@njit(inline="always")
+def append_slot(count, partners, points, xis, weights, a, partner, point, xi, weight):
+    """store on the History's arrays (as find_slot); returns the slot written, -1 when the
+    grain's slots are full."""
+    s = count[a]
+    if s >= partners.shape[1]:
+        return -1
+    partners[a, s] = partner
+    points[a, s] = point
+    xis[a, s] = xi
+    weights[a, s] = weight
+    count[a] = s + 1
+    return s
 
 
 @njit(inline="always")

@@ -45,12 +45,6 @@ def accumulator() -> np.ndarray:
 
 
 @njit(inline="always")
-def _add_piece(acc, row, b, piece, sign):
-    acc[row, b] += sign * (piece & _MASK)
-    acc[row, b + 1] += sign * (piece >> 32)
-
-
-@njit(inline="always")
 def exact_add(acc, row, x):
     """acc[row] += x, exactly. Non-finite x is left out (the guard stops on it anyway). The
     double's bits give m and e directly (frexp and ldexp are library calls, 3x slower)."""
@@ -65,9 +59,12 @@ def exact_add(acc, row, x):
         return
     k = max(e_raw, 1) - 1075 - E_LOW  # |x| = m 2^(k + E_LOW)
     b, r = k >> 5, k & 31
-    sign = np.int64(-1) if bits < 0 else np.int64(1)
-    _add_piece(acc, row, b, (m & _MASK) << r, sign)       # < 2^63
-    _add_piece(acc, row, b + 1, (m >> 32) << r, sign)     # < 2^52
+    lo = (m & _MASK) << r  # < 2^63: 32-bit pieces into bins b and b + 1
+    hi = (m >> 32) << r    # < 2^52: into bins b + 1 and b + 2
+    neg = bits >> 63       # -1 for a negative x, else 0: (v ^ neg) - neg is then -v, else v
+    acc[row, b] += ((lo & _MASK) ^ neg) - neg
+    acc[row, b + 1] += (((lo >> 32) + (hi & _MASK)) ^ neg) - neg
+    acc[row, b + 2] += ((hi >> 32) ^ neg) - neg
 
 
 @njit(inline="always")
@@ -203,10 +200,15 @@ def body_force(n, vel, mass, g_x, g_y, force, acc):
 
 @njit(inline="always")
 def note_energy(acc, share, spring, power, stick, slip):
-    """One contact's ledger terms (a grain pair is seen from both sides: share 1/2 each)."""
+    """One contact's ledger terms (a grain pair is seen from both sides: share 1/2 each).
+    A DEM contact sticks or slides, so one of stick and slip is zero (adds nothing): the
+    other, their sum, then goes to its row in one add, without a branch on which it is."""
     exact_add(acc, EN_SPRING, share * spring)
     exact_add(acc, EN_DASHPOT_POWER, share * power)
-    exact_add(acc, EN_STICK_LOSS, share * stick)
-    exact_add(acc, EN_FRICTION_WORK, share * slip)
+    if stick == 0.0 or slip == 0.0:
+        exact_add(acc, EN_FRICTION_WORK if slip != 0.0 else EN_STICK_LOSS, share * (stick + slip))
+    else:  # a DCDEM contact's weighted mean over its points, some sticking and some sliding
+        exact_add(acc, EN_STICK_LOSS, share * stick)
+        exact_add(acc, EN_FRICTION_WORK, share * slip)
     if slip < 0.0:
         exact_add(acc, EN_FRICTION_GAIN, -share * slip)

@@ -114,6 +114,26 @@ def entry_owners(start):
     return owner
 
 
+# spring_slots' mark of a list entry whose spring the DEM kernel always finds by the plain scan
+SLOT_SCAN = -2
+
+
+@njit(cache=True)
+def spring_slots(start, index, gid):
+    """The DEM kernel's map from each list entry to the slot of its spring in the spring lists
+    it wrote last step (physics/dem.py dem_pair_forces keeps it): -1, none yet, for a fresh
+    list. SLOT_SCAN for every entry of a grain whose list names one partner twice (a grain and
+    its periodic image, in a cell narrower than two reaches): two springs with one partner
+    are told apart only by the order of the scan, so those entries always scan."""
+    slot = np.full(len(index), -1, np.int32)
+    for a in range(len(start) - 1):
+        for s in range(start[a] + 1, start[a + 1]):
+            if gid[index[s]] == gid[index[s - 1]]:  # the list is sorted by global id
+                slot[start[a]:start[a + 1]] = SLOT_SCAN
+                break
+    return slot
+
+
 @njit(cache=True)
 def max_displacement(pos, pos_ref, n):
     """Largest |pos[a] - pos_ref[a]| over a < n (0 for none): how far a grain has moved
