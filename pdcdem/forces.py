@@ -90,7 +90,8 @@ class ContactForces:
             # the DEM kernel's spring map lives as long as the lists it indexes
             slot = _NO_SLOTS if self.dcdem else spring_slots(start, index, asm.gid)
             self._lists = tuple(Lists(owner=owner, index=index, touching=touching, slot=slot,
-                                      kept=np.zeros(0 if self.dcdem else n_own, np.int32)))
+                                      kept=np.zeros(0 if self.dcdem else n_own, np.int32),
+                                      damping=np.full(0 if self.dcdem else len(index), np.nan)))
         self._walls = (tuple(Walls(lines=sim.walls, near=near)),) if self.walls else ()
 
     def compute(self, sim, dt_hist: float):

@@ -59,7 +59,8 @@ def run_pair(pos, radius, n_p, angle=(0.0, 0.0), vel=((0.0, 0.0), (0.0, 0.0)), s
     surface = Surface(points=np.zeros((2, n_p, 2)), table_c=tc, table_s=ts, placed=np.zeros(2, np.uint8),
                       weight_exponent=float(q), measure=measure, candidate=candidate)
     lists = Lists(owner=np.array([0, 1], np.int64), index=np.array([1, 0], np.int64),
-                  touching=np.zeros(2, np.int64), slot=np.zeros(0, np.int32), kept=np.zeros(0, np.int32))
+                  touching=np.zeros(2, np.int64), slot=np.zeros(0, np.int32), kept=np.zeros(0, np.int32),
+                  damping=np.zeros(0))
     old = history.empty(2, slots) if old is None else old
     new = history.empty(2, slots)
     sums = Sums(force=np.zeros((2, 2)), torque=np.zeros(2), contact_points=np.zeros(2, np.int64),

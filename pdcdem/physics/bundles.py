@@ -23,9 +23,10 @@ Rows = namedtuple("Rows", "n_own pos vel angle spin radius mass gid vel_jump")
 Surface = namedtuple("Surface", "points table_c table_s placed weight_exponent measure candidate")
 # Neighbour lists read flat: the owned grain and the listed row of each entry, a buffer for
 # the entries that may touch (as long as the lists), the DEM kernel's map from each entry to
-# its spring's slot of the last step (neighbours.spring_slots; empty for DCDEM) and its count
-# per owned grain of the springs it continued this step (scratch)
-Lists = namedtuple("Lists", "owner index touching slot kept")
+# its spring's slot of the last step (neighbours.spring_slots; empty for DCDEM), its count
+# per owned grain of the springs it continued this step (scratch), and its C_n of each entry's
+# pair (NaN until the pair first touches; empty for DCDEM)
+Lists = namedtuple("Lists", "owner index touching slot kept damping")
 # Flat walls (n_walls, 4): (y_w, inward normal +1/-1, x velocity, y velocity); `near` the
 # owned grains that can reach a wall before the next list build
 Walls = namedtuple("Walls", "lines near")

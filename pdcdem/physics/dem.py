@@ -7,6 +7,7 @@ linear and angular momentum are conserved to round-off.
 """
 import math
 
+import numpy as np
 from numba import njit
 
 from ..contact.law import contact, damping_n, law_of, reduced_mass, sliding
@@ -15,6 +16,13 @@ from .bundles import (ST_CONTACTS, ST_MAX_OVERLAP, ST_OVERFLOW, History, Lists, 
 from .history import append_slot, find_slot, note_dropped
 from .ledger import note_energy
 from .neighbours import SLOT_SCAN
+
+@njit(inline="always")
+def row(i):
+    """A row index read from the lists as unsigned: numba then indexes without the wrap of a
+    negative index (a few instructions per array access of a contact)."""
+    return np.uint32(i)
+
 
 # note_overlap's division is skipped where overlap < max fraction x r_min x NEAR_MAX: the
 # margin is far above the round-off of the product and the division, so no contact whose
@@ -57,6 +65,7 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
     pos, vel, spin, radius, mass, gid = rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid
     vel_jump = rows.vel_jump
     owner, index, touching, slot, kept = lists.owner, lists.index, lists.touching, lists.slot, lists.kept
+    damping = lists.damping
     force, torque, stats, energy = sums.force, sums.torque, sums.stats, sums.energy
     log_rows, log_count = sums.contact_log, sums.contact_count
     o_count, o_partner, o_point, o_xi = old.count, old.partner, old.point, old.xi
@@ -65,7 +74,7 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
     log = log_rows.shape[0] > 0  # the contact log is kept only at steps that record it
     n_touch = 0
     for s in range(len(index)):
-        a, b = owner[s], index[s]
+        a, b = row(owner[s]), row(index[s])
         ex = pos[b, 0] - pos[a, 0]
         ey = pos[b, 1] - pos[a, 1]
         r_sum = radius[a] + radius[b]
@@ -78,8 +87,8 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
     kept[:n_own] = 0
     contacts = 0
     for c in range(n_touch):
-        s = touching[c]
-        a, b = owner[s], index[s]
+        s = row(touching[c])
+        a, b = row(owner[s]), row(index[s])
         ex = pos[b, 0] - pos[a, 0]
         ey = pos[b, 1] - pos[a, 1]
         d2 = ex * ex + ey * ey
@@ -106,12 +115,15 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         rvy = vel[a, 1] - vel[b, 1]
         vn = rvx * nx + rvy * ny
         vt = (rvx * tx + rvy * ty) + spin_part
-        c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+        c_n = damping[s]
+        if not c_n == c_n:  # NaN: the entry's first contact since the list build
+            c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+            damping[s] = c_n
         g = gid[b]
         k = mapped
-        if not (0 <= k < o_count[a] and o_partner[a, k] == g and o_point[a, k] == -1):
+        if not (0 <= k < o_count[a] and o_partner[a, row(k)] == g and o_point[a, row(k)] == -1):
             k = find_slot(o_count, o_partner, o_point, a, g, -1)
-        xi_old = o_xi[a, k] if k >= 0 else 0.0
+        xi_old = o_xi[a, row(k)] if k >= 0 else 0.0
         fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
         stored = append_slot(n_count, n_partner, n_point, n_xi, n_weight, a, g, -1, xi, 1.0)
         if stored < 0:
