@@ -11,11 +11,12 @@ import numpy as np
 from numba import njit
 
 from ..contact.law import contact, damping_n, law_of, reduced_mass, sliding
-from .bundles import (ST_CONTACTS, ST_MAX_OVERLAP, ST_OVERFLOW, History, Lists, Rows, Sums, begin_step, log_contact, note_overlap,
-                      note_seam_work)
+from .bundles import (ST_CONTACTS, ST_MAX_OVERLAP, ST_OVERFLOW, History, Lists, Rows, Sums, begin_step, log_contact,
+                      note_overlap, note_seam_work)
 from .history import append_slot, find_slot, note_dropped
 from .ledger import note_energy
 from .neighbours import SLOT_SCAN
+
 
 @njit(inline="always")
 def row(i):
