@@ -707,3 +707,70 @@ def test_golden_scale_invariant_impacts():
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# ---------------------------------------------------------------- 5. springs: recall and the dropped ones
+
+def test_recall_within_the_partners_slots_is_the_first_matching_slot():
+    """dcdem.recall_in on dcdem.partner_slots' range gives history.recall_slot's slot (the first
+    with that partner and point, -1 if none) on random spring lists, repeats included."""
+    from pdcdem.physics.dcdem import partner_slots, recall_in
+    rng = np.random.default_rng(11)
+    found = 0
+    for case in range(200):
+        h = History(*history.empty(3, 12))
+        n = int(rng.integers(0, 13))
+        h.count[1] = n
+        h.partner[1, :n] = rng.integers(0, 4, n)
+        h.point[1, :n] = rng.integers(0, 5, n)
+        for partner in range(5):
+            first, last = partner_slots(h, 1, partner)
+            for point in range(6):
+                want = history.recall_slot(h, 1, partner, point)
+                assert recall_in(h, partner, point, 1, first, last) == want, (case, partner, point)
+                found += want >= 0
+    assert found > 500
+
+
+def test_dropped_springs_booked_for_grains_before_between_and_after_the_pairs():
+    """The ledger's energy of the springs whose contact ended (history.note_dropped_kept), which
+    the kernel books per grain as the pair loop passes it: grains 0 and 1 touch (aligned, point 0
+    of grain 0 faces point Np/2 of grain 1), grains 2 and 3 are listed but apart. Old springs:
+    one that continues (grain 0, partner 1, point 0) and ended ones on every grain, before,
+    between and after the touching pairs; the books must hold exactly the ended ones'
+    0.5 weight 0.5 k_t xi^2."""
+    from pdcdem.physics.ledger import EN_SPRINGS_DROPPED, read_back
+    n_p, R = 30, 0.05
+    c = math.cos(2 * math.pi / n_p)
+    delta = 1.5 * R * (1 - c)
+    pos = np.array([[0.0, 0.0], [2 * R - delta, 0.0], [1.0, 0.0], [1.5, 0.0]])
+    law = law_of(k_t=7e5)
+    tc, ts = point_table(n_p)
+    rows = Rows(n_own=4, pos=pos, vel=np.zeros((4, 2)), angle=np.zeros(4), spin=np.zeros(4), radius=np.full(4, R),
+                mass=np.ones(4), gid=np.arange(4, dtype=np.int64), vel_jump=np.zeros(4))
+    surface = Surface(points=np.zeros((4, n_p, 2)), table_c=tc, table_s=ts, placed=np.zeros(4, np.uint8),
+                      weight_exponent=4.0, measure=SYMMETRIC, candidate=DS)
+    lists = Lists(owner=np.array([0, 1, 2, 3], np.int64), index=np.array([1, 0, 3, 2], np.int64),
+                  touching=np.zeros(4, np.int64))
+    old = History(*history.empty(4, 8))
+    springs = {0: [(1, n_p // 2, 1e-4, 0.25), (1, 0, 2e-4, 0.5), (3, 5, -3e-4, 0.75)],  # (partner, point, xi, weight)
+               1: [(0, 3, 4e-4, 0.5)], 2: [(3, 7, 5e-4, 1.0), (1, 2, -6e-4, 0.125)], 3: [(2, 1, 7e-4, 0.5)]}
+    for g, ss in springs.items():
+        old.count[g] = len(ss)
+        for s, (partner, point, xi, w) in enumerate(ss):
+            old.partner[g, s], old.point[g, s], old.xi[g, s], old.weight[g, s] = partner, point, xi, w
+    new = history.empty(4, 8)
+    sums = Sums(force=np.zeros((4, 2)), torque=np.zeros(4), contact_points=np.zeros(4, np.int64),
+                point_force=np.zeros((0, n_p, 2)), point_alpha=np.zeros((0, n_p)), wall_force=np.zeros((0, 2)),
+                wall_sum=np.zeros((0, 70), np.int64), stats=np.zeros(STATS_SIZE), energy=accumulator(),
+                contact_log=np.zeros((0, LOG_WIDTH)), contact_count=np.zeros(1, np.int64))
+    dcdem_forces(tuple(rows), tuple(surface), tuple(lists), law_array(law), tuple(old), new, 1e-4, tuple(sums))
+    new = History(*new)
+    kept = {(g, int(new.partner[g, s]), int(new.point[g, s])) for g in range(4) for s in range(new.count[g])}
+    assert (0, 1, 0) in kept and sums.contact_points[0] > 0 and sums.contact_points[2:].sum() == 0
+    ended = [0.5 * w * (0.5 * law.k_t * xi * xi) for g, ss in springs.items() for partner, point, xi, w in ss
+             if (g, partner, point) not in kept]
+    assert len(ended) == 6
+    out = np.zeros(sums.energy.shape[0])
+    read_back(sums.energy, out)
+    assert out[EN_SPRINGS_DROPPED] == pytest.approx(math.fsum(ended), rel=1e-15)

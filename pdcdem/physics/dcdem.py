@@ -25,7 +25,7 @@ from ..contact.law import (damping_n, dashpot_power, law_of, normal_energy, norm
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
                       Sums, Surface, Walls, begin_step, log_contact, log_normalise, note_overlap, note_seam_work,
                       point_velocity)
-from .history import note_dropped_kept, recall_slot, share_out, store
+from .history import note_dropped_kept, share_out, store
 from .ledger import note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc_turned, place_grain
 from .walls import dcdem_wall_forces
@@ -214,6 +214,29 @@ def search_ranges(xa, ya, xb, yb, r_a, r_b, angle_a, angle_b, d, reach, measure,
     return True, k_lo, k_hi, w_lo, w_hi, tol
 
 
+@njit(inline="always")
+def partner_slots(old, a, partner):
+    """(first, last) of grain a's old slots with this partner (first > last if none): a pair's
+    springs, which recall_in reads instead of all of a's slots."""
+    first, last = 0, -1
+    for s in range(old.count[a]):
+        if old.partner[a, s] == partner:
+            if last < first:
+                first = s
+            last = s
+    return first, last
+
+
+@njit(inline="always")
+def recall_in(old, partner, point, a, first, last):
+    """history.recall_slot within partner_slots' range: the same slot (the first with this
+    partner and point), since no slot outside the range has the partner."""
+    for s in range(first, last + 1):
+        if old.partner[a, s] == partner and old.point[a, s] == point:
+            return s
+    return -1
+
+
 @njit(cache=True)
 def dcdem_forces(rows, surface, lists, law, old, new, dt, sums):
     """The DCDEM step's forces, every bundle as a plain tuple (bundles.py)."""
@@ -280,6 +303,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         r_max = max(r_max, radius[g])
     gap = (2.0 * math.pi / n_p) ** 2 * r_max * r_max / r_min if len(radius) else 0.0
     n_touch = 0
+    done = 0  # the owned grains below it are booked in the ledger's dropped springs (dropped_until)
     for s in range(len(nbr_index)):
         a, b = nbr_owner[s], nbr_index[s]
         d2 = (pos[b, 0] - pos[a, 0]) ** 2 + (pos[b, 1] - pos[a, 1]) ** 2
@@ -289,6 +313,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     for c in range(n_touch):
         s = touching[c]
         a, b = nbr_owner[s], nbr_index[s]
+        if a > done:
+            done = dropped_until(a, done, old, new, kept, law, energy)
         xa, ya = pos[a, 0], pos[a, 1]
         r_a, r_b = radius[a], radius[b]
         ds_a = 2.0 * math.pi * r_a / n_p
@@ -325,6 +351,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 placed[b] = 1
         c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
         first = new.count[a]  # this pair's springs are stored from here
+        old_first, old_last = 0, -2  # partner_slots, at the pair's first point in contact
         first_row = sums.contact_count[0]
         sum_al = 0.0
         sum_fx = 0.0
@@ -380,7 +407,9 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                 continue
             # one tangential spring per (A, i, B), driven by the weighted slip of point i
             vt_i = vt_sum / al_sum
-            slot = recall_slot(old, a, gid[b], i)
+            if old_last == -2:
+                old_first, old_last = partner_slots(old, a, gid[b])
+            slot = recall_in(old, gid[b], i, a, old_first, old_last)
             xi_old = old.xi[a, slot] if slot >= 0 else 0.0
             xi = xi_old + vt_i * dt_hist
             fn_i = 0.0
@@ -445,7 +474,18 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
             if overlap > reach:
                 stats[ST_LOST_CENTRE] += 1
-    # the energy of the point springs whose contact ended this step (history.note_dropped)
-    for a in range(rows.n_own):
-        if old.count[a]:
-            note_dropped_kept(a, old, new, kept[a], law, energy)
+    dropped_until(rows.n_own, done, old, new, kept, law, energy)
+
+
+@njit(inline="always")
+def dropped_until(end, done, old, new, kept, law, energy):
+    """The energy of the point springs whose contact ended this step (history.note_dropped),
+    for the owned grains done..end-1; returns end. The lists hold each grain's pairs
+    together, in grain order, so the pair loop calls it as it reaches a grain's first pair:
+    every grain before it is finished, and the last one's slots are still in cache from its
+    recalls (a pass of its own after the loop reads every grain's slots again). The sum is
+    exact, so the order of the calls changes no bit."""
+    for g in range(done, end):
+        if old.count[g]:
+            note_dropped_kept(g, old, new, kept[g], law, energy)
+    return end
