@@ -724,10 +724,10 @@ def test_recall_within_the_partners_slots_is_the_first_matching_slot():
         h.partner[1, :n] = rng.integers(0, 4, n)
         h.point[1, :n] = rng.integers(0, 5, n)
         for partner in range(5):
-            first, last = partner_slots(h, 1, partner)
+            first, last = partner_slots(h.count, h.partner, 1, partner)
             for point in range(6):
                 want = history.recall_slot(h, 1, partner, point)
-                assert recall_in(h, partner, point, 1, first, last) == want, (case, partner, point)
+                assert recall_in(h.partner, h.point, partner, point, 1, first, last) == want, (case, partner, point)
                 found += want >= 0
     assert found > 500
 

@@ -25,8 +25,8 @@ from ..contact.law import (damping_n, dashpot_power, law_of, normal_energy, norm
 from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows,
                       Sums, Surface, Walls, begin_step, log_contact, log_normalise, note_overlap, note_seam_work,
                       point_velocity)
-from .history import note_dropped_kept, share_out, store
-from .ledger import note_energy
+from .history import share_out, store
+from .ledger import EN_SPRINGS_DROPPED, exact_add, note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc_turned, place_grain
 from .walls import dcdem_wall_forces
 
@@ -99,7 +99,7 @@ def partners_in_window(points, rix, riy, b, lo, hi, reach, out, measure, xa, ya,
     if hi < lo:
         return -1
     n_p = points.shape[1]
-    j = lo % n_p
+    j = lo if 0 <= lo < n_p else lo % n_p  # (the kernel passes lo in range: no division)
     m = 0
     for _ in range(hi - lo + 1):
         rjx, rjy = points[b, j, 0], points[b, j, 1]
@@ -214,13 +214,15 @@ def search_ranges(xa, ya, xb, yb, r_a, r_b, angle_a, angle_b, d, reach, measure,
     return True, k_lo, k_hi, w_lo, w_hi, tol
 
 
+# The spring-list helpers below take the lists' arrays, not the History bundle: numba keeps
+# reference counting of a bundle's arrays around the inlined calls in these loops.
 @njit(inline="always")
-def partner_slots(old, a, partner):
+def partner_slots(count, partners, a, partner):
     """(first, last) of grain a's old slots with this partner (first > last if none): a pair's
     springs, which recall_in reads instead of all of a's slots."""
     first, last = 0, -1
-    for s in range(old.count[a]):
-        if old.partner[a, s] == partner:
+    for s in range(count[a]):
+        if partners[a, s] == partner:
             if last < first:
                 first = s
             last = s
@@ -228,11 +230,11 @@ def partner_slots(old, a, partner):
 
 
 @njit(inline="always")
-def recall_in(old, partner, point, a, first, last):
+def recall_in(partners, points, partner, point, a, first, last):
     """history.recall_slot within partner_slots' range: the same slot (the first with this
     partner and point), since no slot outside the range has the partner."""
     for s in range(first, last + 1):
-        if old.partner[a, s] == partner and old.point[a, s] == point:
+        if partners[a, s] == partner and points[a, s] == point:
             return s
     return -1
 
@@ -275,6 +277,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     nbr_owner, nbr_index, touching = lists.owner, lists.index, lists.touching
     force, torque, contact_points, stats, energy = sums.force, sums.torque, sums.contact_points, sums.stats, sums.energy
     point_force, point_alpha = sums.point_force, sums.point_alpha
+    old_count, old_partner, old_point, old_xi, old_weight = old.count, old.partner, old.point, old.xi, old.weight
     dt_hist = dt
     n_p = points.shape[1]
     record = point_force.shape[0] > 0
@@ -314,7 +317,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         s = touching[c]
         a, b = nbr_owner[s], nbr_index[s]
         if a > done:
-            done = dropped_until(a, done, old, new, kept, law, energy)
+            done = dropped_until(a, done, old_count, old_partner, old_point, old_xi, old_weight, new.count, new.partner,
+                                 new.point, kept, law, energy)
         xa, ya = pos[a, 0], pos[a, 1]
         r_a, r_b = radius[a], radius[b]
         ds_a = 2.0 * math.pi * r_a / n_p
@@ -362,8 +366,13 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         sum_r = 0.0
         sum_s = 0.0
         n_contact = 0
+        # B's window from an index in [0, Np) and A's points i = k mod Np by increments: the
+        # same points, without an integer division per point
+        w_hi += w_lo % n_p - w_lo
+        w_lo = w_lo % n_p
+        i = k_lo % n_p - 1
         for k in range(k_lo, k_hi + 1):
-            i = k % n_p
+            i = i + 1 if i + 1 < n_p else 0
             rix, riy = points[a, i, 0], points[a, i, 1]
             n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
                                      inv_rb, tol)
@@ -408,9 +417,9 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             # one tangential spring per (A, i, B), driven by the weighted slip of point i
             vt_i = vt_sum / al_sum
             if old_last == -2:
-                old_first, old_last = partner_slots(old, a, gid[b])
-            slot = recall_in(old, gid[b], i, a, old_first, old_last)
-            xi_old = old.xi[a, slot] if slot >= 0 else 0.0
+                old_first, old_last = partner_slots(old_count, old_partner, a, gid[b])
+            slot = recall_in(old_partner, old_point, gid[b], i, a, old_first, old_last)
+            xi_old = old_xi[a, slot] if slot >= 0 else 0.0
             xi = xi_old + vt_i * dt_hist
             fn_i = 0.0
             ft_i = 0.0
@@ -474,11 +483,13 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             note_overlap(stats, overlap, min(radius[a], radius[b]), gid[a])
             if overlap > reach:
                 stats[ST_LOST_CENTRE] += 1
-    dropped_until(rows.n_own, done, old, new, kept, law, energy)
+    dropped_until(rows.n_own, done, old_count, old_partner, old_point, old_xi, old_weight, new.count, new.partner,
+                  new.point, kept, law, energy)
 
 
 @njit(inline="always")
-def dropped_until(end, done, old, new, kept, law, energy):
+def dropped_until(end, done, old_count, old_partner, old_point, old_xi, old_weight, new_count, new_partner, new_point,
+                  kept, law, energy):
     """The energy of the point springs whose contact ended this step (history.note_dropped),
     for the owned grains done..end-1; returns end. The lists hold each grain's pairs
     together, in grain order, so the pair loop calls it as it reaches a grain's first pair:
@@ -486,6 +497,15 @@ def dropped_until(end, done, old, new, kept, law, energy):
     recalls (a pass of its own after the loop reads every grain's slots again). The sum is
     exact, so the order of the calls changes no bit."""
     for g in range(done, end):
-        if old.count[g]:
-            note_dropped_kept(g, old, new, kept[g], law, energy)
+        for s in range(old_count[g]):  # history.note_dropped_kept on the lists' arrays
+            partner, point = old_partner[g, s], old_point[g, s]
+            if partner < 0 or (s < 64 and (kept[g] >> s) & 1):
+                continue
+            held = False
+            for r in range(new_count[g]):  # history.holds
+                if new_partner[g, r] == partner and new_point[g, r] == point:
+                    held = True
+                    break
+            if not held:
+                exact_add(energy, EN_SPRINGS_DROPPED, 0.5 * old_weight[g, s] * tangential_energy(law, old_xi[g, s]))
     return end
