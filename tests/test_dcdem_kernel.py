@@ -752,7 +752,8 @@ def test_dropped_springs_booked_for_grains_before_between_and_after_the_pairs():
     surface = Surface(points=np.zeros((4, n_p, 2)), table_c=tc, table_s=ts, placed=np.zeros(4, np.uint8),
                       weight_exponent=4.0, measure=SYMMETRIC, candidate=DS)
     lists = Lists(owner=np.array([0, 1, 2, 3], np.int64), index=np.array([1, 0, 3, 2], np.int64),
-                  touching=np.zeros(4, np.int64))
+                  touching=np.zeros(4, np.int64), slot=np.zeros(0, np.int32), kept=np.zeros(0, np.int32),
+                  damping=np.zeros(0))
     old = History(*history.empty(4, 8))
     springs = {0: [(1, n_p // 2, 1e-4, 0.25), (1, 0, 2e-4, 0.5), (3, 5, -3e-4, 0.75)],  # (partner, point, xi, weight)
                1: [(0, 3, 4e-4, 0.5)], 2: [(3, 7, 5e-4, 1.0), (1, 2, -6e-4, 0.125)], 3: [(2, 1, 7e-4, 0.5)]}
