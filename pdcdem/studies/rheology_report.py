@@ -220,6 +220,9 @@ def summary_lines(plan, manifest, results) -> list:
     finished = "finished" in manifest
     L.append(f"- **What ran:** {n_done} of the plan's {n_plan} runs ({plan.name})"
              + ("" if finished and n_done == n_plan else "; the study stopped (or is still running) before the rest")
+             + (f" in {manifest['elapsed'] / 60:.1f} min elapsed ({manifest.get('parallel', 2)} runs at a time, one "
+                f"rank each, on {manifest.get('machine', {}).get('cores')} cores)" if finished and "elapsed" in manifest
+                else "")
              + f"; {n_steady} of them reached a statistically steady state, the others are marked and left out"
              + (f"; {len(results['failed'])} of them were stopped by the code's guards (listed below: "
                 + ", ".join(sorted(results["failed"])) + ")" if results["failed"] else "") + ".")
@@ -542,7 +545,7 @@ def write(out: Path, plan, manifest, results):
     L.append(f"- {len(walls)} runs, {sum(walls):.0f} s of wall time summed over runs, "
              f"{manifest.get('parallel', 2)} at a time, one rank each; elapsed {manifest.get('elapsed', float('nan')):.0f} s. "
              f"Machine: {m.get('cores')} cores, {m.get('cpu')}, load average {_f(m.get('load_average'), '.1f')} at the "
-             f"start (other jobs shared the cores), commit {m.get('commit')}.")
+             f"start (a run's own processes excluded: other work may have shared the cores after it), commit {m.get('commit')}.")
     done = [c for c in plan.cases if c.label in manifest["runs"]]
     planned_done = sum(planned_cpu(plan, c) for c in done)
     if planned_done > 0 and walls:
