@@ -117,6 +117,11 @@ def check_keys(s):
     return pressure or rough
 
 
+def _motion_field(index: int) -> property:
+    """A float attribute of the Boundary that is entry `index` of its motion array."""
+    return property(lambda self: float(self.motion[index]), lambda self, x: self.motion.__setitem__(index, x))
+
+
 class Boundary:
     """The walls' operation of a Simulation (see the module docstring). `force`: the total
     force of the grains on each wall [N] (n_walls, 2) at the last step, the same bits on
@@ -154,13 +159,11 @@ class Boundary:
         self.force = np.zeros((2, 2))
         self.n_free = None
 
-    y = property(lambda self: float(self.motion[wm.Y]), lambda self, x: self.motion.__setitem__(wm.Y, x))
-    v = property(lambda self: float(self.motion[wm.V]), lambda self, x: self.motion.__setitem__(wm.V, x))
-    v_slow = property(lambda self: float(self.motion[wm.V_SLOW]),
-                      lambda self, x: self.motion.__setitem__(wm.V_SLOW, x))
-    y_build = property(lambda self: float(self.motion[wm.Y_BUILD]),
-                       lambda self, x: self.motion.__setitem__(wm.Y_BUILD, x))
-    moved = property(lambda self: float(self.motion[wm.MOVED]), lambda self, x: self.motion.__setitem__(wm.MOVED, x))
+    y = _motion_field(wm.Y)
+    v = _motion_field(wm.V)
+    v_slow = _motion_field(wm.V_SLOW)
+    y_build = _motion_field(wm.Y_BUILD)
+    moved = _motion_field(wm.MOVED)
 
     # ---- assembly
     def initial(self, scene, from_scene):
