@@ -101,6 +101,45 @@ def test_profiles_are_written_per_window(shear_files):
         assert 0.35 < phi.mean() < 0.5  # 357 grains of R = 0.02 fill 0.449 of the cell
 
 
+@pytest.mark.parametrize("writer", WRITERS)
+def test_series_frames_reach_the_file_in_batches(tmp_path, writer, monkeypatch):
+    """Output.series queues its frames: the file gets them SERIES_BATCH at a time in one
+    open each, the rest at flush (a snapshot, a checkpoint, the recorders' finish), in order,
+    with the values given; a frame of another shape first writes the batch before it."""
+    from pdcdem.io.h5md import SERIES_BATCH, Output
+    from pdcdem.parallel.strips import Box, Strips
+    box = Box(1.0, 1.0, True, "walls")
+    path = tmp_path / "series.h5"
+    out = Output(path, Strips(COMM, box, 0.1), COMM, 1, {"scene_name": "series"}, box, writer)
+    opens = []
+    real_open = out.file.open
+    monkeypatch.setattr(out.file, "open", lambda mode="a": opens.append(mode) or real_open(mode))
+    n = 2 * SERIES_BATCH + 5
+    for k in range(n):
+        out.series("observables/x", 10 * k, 0.5 * k, {"a": np.full(3, k + 0.25), "n": k}, {"a": (3,), "n": ()},
+                   static={"edges": np.arange(4.0)}, units={"a": "m"}, dtypes={"n": np.int64})
+    assert len(opens) == 2
+    with h5py.File(path, "r") as f:
+        assert f["observables/x/a/step"].shape == (2 * SERIES_BATCH,)
+    out.flush()
+    out.flush()  # nothing queued: no open
+    assert len(opens) == 3
+    with h5py.File(path, "r") as f:
+        g = f["observables/x"]
+        assert list(g["a/step"][:]) == [10 * k for k in range(n)] and list(g["n/time"][:]) == [0.5 * k for k in range(n)]
+        assert (g["a/value"][:] == np.arange(n)[:, None] + 0.25).all() and g["a/value"].attrs["unit"] == "m"
+        assert list(g["n/value"][:]) == list(range(n)) and g["n/value"].dtype == np.int64
+        assert list(g["edges"][:]) == [0.0, 1.0, 2.0, 3.0]
+    out.series("observables/x", 10 * n, 0.5 * n, {"a": np.zeros(3), "n": n}, {"a": (3,), "n": ()},
+               dtypes={"n": np.int64})
+    out.series("observables/x", 10 * n + 1, 0.5 * n, {"a": np.zeros(3)}, {"a": (3,)})  # another shape
+    assert len(opens) == 4
+    out.snapshot(10 * n + 2, 1.0, {"gid": np.arange(1), "pos": np.zeros((1, 2)), "vel": np.zeros((1, 2)),
+                                   "angle": np.zeros(1), "spin": np.zeros(1), "radius": np.ones(1)})
+    with h5py.File(path, "r") as f:
+        assert f["observables/x/a/step"].shape == (n + 2,) and f["observables/x/n/value"].shape == (n + 1,)
+
+
 def test_xdmf_side_file_points_at_the_snapshots(shear_files):
     """Every DataItem of every frame resolves, through its hyperslab, to the frame's data."""
     path, r = shear_files[WRITERS[-1]]

@@ -297,8 +297,9 @@ class Handle:
         d = f.create_dataset(path, shape=tuple(shape), dtype=dtype, **self._filters(shape))
         self._write(d, (0,) * len(shape), None if value is None else np.asarray(value, dtype).reshape(shape))
 
-    def append_global(self, path: str, value, shape=(), dtype=np.float64) -> int:
-        """One more frame of a (frames, *shape) dataset; returns the frame index."""
+    def append_global(self, path: str, value, shape=(), dtype=np.float64, frames: int = 1) -> int:
+        """`frames` more frames of a (frames, *shape) dataset (value: their (frames, *shape)
+        array on rank 0, or one frame's); returns the index of the first."""
         f = self._structure()
         if f is None:
             return -1
@@ -307,9 +308,9 @@ class Handle:
                              chunks=(max(1, 512 // max(1, int(np.prod(shape)))),) + tuple(shape))
         d = f[path]
         k = d.shape[0]
-        d.resize(k + 1, axis=0)
+        d.resize(k + frames, axis=0)
         self._write(d, (k,) + (0,) * len(shape),
-                    None if value is None else np.asarray(value, dtype).reshape((1,) + tuple(shape)))
+                    None if value is None else np.asarray(value, dtype).reshape((frames,) + tuple(shape)))
         return k
 
     def _write(self, dset, start, value):

@@ -52,6 +52,9 @@ class OutputError(ValueError):
 
 # bytes of the HDF5 objects an output adds besides its data (headers, links, attributes)
 HEADER_BYTES = 16 * 1024
+# series frames queued before a write (Output.series): a wall-stress frame is ~100 bytes, a
+# stress window's ~20 kB at 25 bins
+SERIES_BATCH = 64
 
 
 def table_of(fields: dict, spec: dict) -> np.ndarray:
@@ -94,6 +97,7 @@ class Output:
         self.disk = disk
         self.file = H5Set(self.path, strips, self.kind, comm, disk=disk)
         self.frames: list[tuple[int, float]] = []  # (step, time) of the snapshots, on every rank
+        self._queued: list[tuple] = []  # series frames not yet in the file (series, flush)
         self.seconds = 0.0  # wall time spent writing snapshots
         self.log = log or (lambda text: None)
         if self.kind == "virtual":  # said once per run, by rank 0
@@ -200,6 +204,7 @@ class Output:
     def snapshot(self, step: int, t: float, fields: dict):
         """Append one frame of every grain (fields: this rank's arrays by Grains name)."""
         t0 = time.perf_counter()
+        self.flush()
         rows, offset = id_blocks(self.strips, table_of(fields, SNAPSHOT_FIELDS), self.n_grains)
         cols = columns_of(rows, SNAPSHOT_FIELDS)
         first = not self.frames
@@ -237,6 +242,7 @@ class Output:
         its fields' rows of all frames one after the other, and per frame frame_step,
         frame_time, frame_start (its first row) and frame_count; rank 0 writes with serial
         h5py once the collective opens have closed."""
+        self.flush()
         if self.rank == 0 and tables is not None:
             with h5py.File(self.path, "a") as f:
                 for group, fields in tables.items():
@@ -256,39 +262,47 @@ class Output:
                         g.attrs[key] = value
         self.file.sync()
 
-    # ---- time series of small arrays that rank 0 holds (profiles)
+    # ---- time series of small arrays that rank 0 holds (profiles, stress, wall stress)
     def series(self, group: str, step: int, t: float, values: dict, shapes: dict,
                static: dict | None = None, attrs: dict | None = None, units: dict | None = None,
                dtypes: dict | None = None):
-        """Append one frame to group/<name>/{step,time,value} for each name of `shapes`;
-        `values` holds the arrays on rank 0 (None elsewhere). step/time are shared links."""
-        names = list(shapes)
-        size = sum(np.asarray(v).nbytes for v in values.values()) if values is not None else 0
-        self.file.check_space(size + sum(np.asarray(v).nbytes for v in (static or {}).values()) +
-                              (HEADER_BYTES if self.rank == 0 else 0))
-        with self.file.open("a") as h:
-            first = not h.exists(f"{group}/{names[0]}/step")
-            h.append_global(f"{group}/{names[0]}/step", step, (), np.int64)
-            h.append_global(f"{group}/{names[0]}/time", t, ())
-            for name in names:
-                shape = shapes[name]
-                dtype = (dtypes or {}).get(name, np.float64)
-                h.append_global(f"{group}/{name}/value", None if values is None else values[name], shape, dtype)
-                if first and name != names[0]:
-                    h.link(f"{group}/{names[0]}/step", f"{group}/{name}/step")
-                    h.link(f"{group}/{names[0]}/time", f"{group}/{name}/time")
-                if first and units and units.get(name):
-                    h.attrs(f"{group}/{name}/value", {"unit": units[name]})
-            if first:
-                for key, value in (static or {}).items():
-                    h.put_global(f"{group}/{key}", value, np.shape(value))
-                h.attrs(group, attrs or {})
+        """Collective: one frame of group/<name>/{step,time,value} for each name of `shapes`;
+        `values` holds the arrays on rank 0 (None elsewhere). step/time are shared links;
+        `static`, `attrs` and `units` are written with the group's first frame.
 
+        Frames are queued and reach the file in batches (`flush`): one collective open of the
+        file costs tens of ms, and a wall-stress series has a frame every sample. Every rank
+        queues the same frames, so all flush together: at SERIES_BATCH frames, before any
+        other write to the file (snapshot, contacts, observable) and before a checkpoint
+        (recorders/checkpoints.py), and when the recorders finish a run."""
+        queued = self._queued[-1] if self._queued else None
+        if queued is not None and queued[0] == group and queued[4] != shapes:
+            self.flush()  # a frame of another shape: the batch of a group is one array per name
+        self._queued.append((group, int(step), float(t), values, dict(shapes), static, attrs, units, dtypes))
+        if len(self._queued) >= SERIES_BATCH:
+            self.flush()
+
+    def flush(self):
+        """Collective: write the queued series frames (one open of the file for all)."""
+        if not self._queued:
+            return
+        queued = self._queued
+        size = sum(np.asarray(v).nbytes for q in queued if q[3] is not None for v in q[3].values())
+        size += sum(np.asarray(v).nbytes for q in queued for v in (q[5] or {}).values())
+        self.file.check_space(size + (HEADER_BYTES if self.rank == 0 else 0))
+        groups = {}  # the frames of each group, in the order queued
+        for q in queued:
+            groups.setdefault(q[0], []).append(q)
+        with self.file.open("a") as h:
+            for group, frames in groups.items():
+                _write_frames(h, group, frames)
+        self._queued = []
     # ---- rank-0 results at the end (impact diagnostics)
     def observable(self, name: str, data: dict | None, attrs: dict | None = None, units: dict | None = None):
         """Collective: rank 0 writes `data` (others pass None) with serial h5py, after all
         collective opens have closed; every rank returns once the file is whole again.
         `units`: a `unit` attribute for the datasets it names."""
+        self.flush()
         size = sum(np.asarray(v).nbytes for v in data.values()) if self.rank == 0 and data is not None else 0
         self.file.check_space(size + HEADER_BYTES if self.rank == 0 else 0)
         if self.rank == 0 and data is not None:
@@ -304,6 +318,30 @@ class Output:
                 for key, value in (attrs or {}).items():
                     group.attrs[key] = value
         self.file.sync()
+
+
+def _write_frames(h, group: str, frames: list):
+    """The queued frames of one series group (Output.series), all of the same shapes."""
+    _, _, _, values, shapes, static, attrs, units, dtypes = frames[0]
+    names, k = list(shapes), len(frames)
+    first = not h.exists(f"{group}/{names[0]}/step")
+    h.append_global(f"{group}/{names[0]}/step", np.array([q[1] for q in frames]), (), np.int64, k)
+    h.append_global(f"{group}/{names[0]}/time", np.array([q[2] for q in frames]), (), np.float64, k)
+    for name in names:
+        shape = shapes[name]
+        dtype = (dtypes or {}).get(name, np.float64)
+        rows = None if values is None else \
+            np.stack([np.asarray(q[3][name], dtype).reshape(shape) for q in frames])
+        h.append_global(f"{group}/{name}/value", rows, shape, dtype, k)
+        if first and name != names[0]:
+            h.link(f"{group}/{names[0]}/step", f"{group}/{name}/step")
+            h.link(f"{group}/{names[0]}/time", f"{group}/{name}/time")
+        if first and units and units.get(name):
+            h.attrs(f"{group}/{name}/value", {"unit": units[name]})
+    if first:
+        for key, value in (static or {}).items():
+            h.put_global(f"{group}/{key}", value, np.shape(value))
+        h.attrs(group, attrs or {})
 
 
 def _append(group, name: str, rows: np.ndarray):

@@ -254,6 +254,8 @@ class Windowed(Recorder):
     def finish(self, sim):
         if self.samples and self.last_written != sim.step_count:
             self._write(sim, complete=False)
+        if self.output is not None:  # the queued frames into the file (Output.series)
+            self.output.flush()
 
     def _write(self, sim, complete: bool):
         """The window's result (rank 0; kept in `written`), then the subclass's series of it."""

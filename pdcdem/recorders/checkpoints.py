@@ -21,6 +21,7 @@ class Checkpoints(Recorder):
 
     def record(self, sim):
         t0 = time.perf_counter()
+        self.output.flush()  # the file holds every frame up to the checkpoint's step (a restart keeps them)
         states = {r.name: r.state_for_checkpoint() for r in sim.recorders if r.name}
         write_checkpoint(self.path, sim, self.output.kind, states, self.output.path.name, self.output.disk)
         self.seconds += time.perf_counter() - t0
