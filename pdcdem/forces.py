@@ -94,6 +94,16 @@ class ContactForces:
                                       damping=np.full(0 if self.dcdem else len(index), np.nan)))
         self._walls = (tuple(Walls(lines=sim.walls, near=near)),) if self.walls else ()
 
+    def adopt(self, sim, vel_jump, slot, kept, damping):
+        """_pack's bundles of a list build the compiled loop made (NeighbourSchedule.adopt), with
+        the DEM kernel's spring map as the loop's steps since that build left it."""
+        asm, lists, near = sim.asm, sim.lists, getattr(sim, "wall_near", None)
+        self._packed_for = (asm, lists, near)
+        self._rows = (len(sim.grains), asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid, vel_jump)
+        start, index, owner, touching = lists
+        self._lists = (owner, index, touching, slot, kept, damping)
+        self._walls = ((sim.walls, near),) if self.walls else ()
+
     def compute(self, sim, dt_hist: float):
         g, asm = sim.grains, sim.asm
         n_own = len(g)

@@ -200,6 +200,29 @@ class NeighbourSchedule:
         self.rebuilds += 1
         sim.timers["neighbours"] += time.perf_counter() - t0
 
+    def adopt(self, made, steps, folds: int):
+        """The list builds the compiled loop made itself at `steps` (physics/steploop.py
+        build_lists, NeighbourSchedule.rebuild's operations on one rank alone, the sort left to
+        Python): the last one's arrays, `made`, become the schedule's as build() leaves them,
+        with the counts and the balance schedule every build keeps (on one rank the balance
+        itself moves nothing). The kicks' factors and the walls' rows are those of the same rows."""
+        sim = self.sim
+        g = sim.grains
+        src, shift, *rows, vel_jump, start, index, owner, touching, slot, kept, damping, near = made
+        every = self.balance_every
+        for s in steps:
+            if every and s - self.balanced_at >= every:
+                self.balanced_at = int(s)
+        s = int(steps[-1])
+        self.build_step, self.t_build = s, s * sim.dt
+        sim.plan, sim.asm = sim.strips.alone_plan(g, self.t_build, src, shift, rows)
+        sim.lists = (start, index, owner, touching)
+        if len(sim.walls):
+            sim.wall_near = near
+        sim.strips.counters["x_folds"] += folds
+        self.rebuilds += len(steps)
+        sim.forces.adopt(sim, vel_jump, slot, kept, damping)
+
     def refresh(self):
         """Halo copies from their owners' current state (the force kernels then place the rigid
         surface points of the grains they need from position and angle)."""

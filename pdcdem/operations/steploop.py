@@ -35,6 +35,7 @@ from ..physics.bundles import LOG_WIDTH, STATS_SIZE
 from ..physics.ledger import ENERGY_TERMS
 from ..physics.wall_motion import CONST_SIZE, STATE_SIZE
 from .barostat import Barostat
+from .neighbours import SORT_EVERY
 from .walls import Boundary
 
 # steps per call at most, and about the wall time per call at most: between calls Python
@@ -65,6 +66,7 @@ class StepLoop:
             self.kernel = kernels.dem_steps
         self.seconds_per_step = 0.0  # of the last call, to keep a call near CALL_SECONDS
         self.steps = 0  # steps the loop has taken (the others went through Simulation.step)
+        self.builds = 0  # list builds the loop made itself
         self._fixed_for = self._fixed_bundles = None
 
     @staticmethod
@@ -125,6 +127,17 @@ class StepLoop:
                        f.candidate)
         self._fixed_for, self._fixed_bundles = asm, (motion, images, wall, surface)
         return self._fixed_bundles
+
+    def _build(self, sim, m: int) -> tuple:
+        """The loop's own list builds (physics/steploop.py Build): on one rank alone (no strip
+        links, no Lees-Edwards ring) in DEM; DCDEM's builds also place its surface points anew,
+        in Python. The builds of up to m steps, until the one that sorts."""
+        nb, strips, b = sim.neighbours, sim.strips, sim.boundary
+        active = strips.alone and not sim.dcdem
+        free_only = isinstance(b, Boundary) and b.rough
+        return (active, bool(strips.box.periodic_x), float(strips.box.length_x), float(strips.image_reach),
+                float(sim.margin + nb.skin), float(sim.reach + nb.skin), float(nb.skin), free_only,
+                int(nb.sorted_at + SORT_EVERY), np.empty(m if active else 0, np.int64), np.zeros(1, np.int64))
 
     def run(self, m: int) -> int:
         """Collective on one rank: up to m steps in the compiled loop, with the list builds
@@ -200,11 +213,16 @@ class StepLoop:
         tracers = [r for r in sim.recorders if getattr(r, "loop_trace", False)]
         trace = np.empty((m, n, kernels.TRACE_WIDTH)) if tracers else _NO_TRACE
         moved = 0.0 if resume else float(nb.predicted_move)  # (resume: the step's test is taken)
-        common = (m, moved, plan, motion, images, wall, forces, hists, out, guard.buf, books, trace, f._rows)
+        build = self._build(sim, m)
+        common = (m, moved, plan, motion, images, wall, forces, hists, out, guard.buf, books, trace, build, f._rows)
         if sim.dcdem:
-            done, moved, alarm, taken, drifted = self.kernel(*common, surface, f._lists, *f._walls, f._law_t)
+            done, moved, alarm, taken, drifted, built, made = self.kernel(*common, surface, f._lists, *f._walls,
+                                                                          f._law_t)
         else:
-            done, moved, alarm, taken, drifted = self.kernel(*common, f._lists, *f._walls, f._law_t)
+            done, moved, alarm, taken, drifted, built, made = self.kernel(*common, f._lists, *f._walls, f._law_t)
+        if built:  # the lists, halo and packs of the loop's last own build
+            nb.adopt(made, build[-2][:built], int(build[-1][0]))
+            self.builds += built
 
         # hand the state back as the step path leaves it after step `s`
         s = sim.step_count = step0 + done

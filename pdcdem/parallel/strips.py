@@ -332,10 +332,23 @@ class Strips:
         cell_min as neighbour_lists takes them) in one kernel (physics/neighbours.build_alone),
         the same arrays. Returns (plan, asm, (start, index, owner))."""
         t0 = MPI.Wtime()
-        plan = HaloPlan(t_build, box=self.box)
         src, shift, *rows, start, index, owner = build_alone(
             g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.pos_ref, self.box.periodic_x, self.box.length_x,
-            self.reach + self.x_margin, margin, cell_min)
+            self.image_reach, margin, cell_min)
+        plan, asm = self.alone_plan(g, t_build, src, shift, rows)
+        self.halo_seconds += MPI.Wtime() - t0
+        return plan, asm, (start, index, owner)
+
+    @property
+    def image_reach(self) -> float:
+        """How far from x = 0 and x = L_x a grain has its periodic x image (build_alone's reach)."""
+        return self.reach + self.x_margin
+
+    def alone_plan(self, g: Grains, t_build: float, src, shift, rows):
+        """The plan and assembled rows of build_alone's arrays (image_src, image_shift, the
+        assembled gid, pos, vel, angle, spin, radius, mass), the owned grains' fields rebound to
+        views of them (also for the builds the compiled loop makes itself)."""
+        plan = HaloPlan(t_build, box=self.box)
         plan.image_src, plan.image_shift = src, shift
         plan.n_halo = len(src)
         plan.vel_jump = np.zeros(len(src))
@@ -343,8 +356,7 @@ class Strips:
         asm = Assembled(len(g), *rows, np.empty((n_all, g.n_points, 2)))
         for f in HALO:  # the owned grains' fields become views of the assembled rows
             setattr(g, f, getattr(asm, f)[:len(g)])
-        self.halo_seconds += MPI.Wtime() - t0
-        return plan, asm, (start, index, owner)
+        return plan, asm
 
     def _seam_jumps(self, plan: "HaloPlan", n_own: int, n_received: int) -> np.ndarray:
         """The x velocity each received copy carries beyond its grain's: the Lees-Edwards

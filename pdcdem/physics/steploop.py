@@ -17,9 +17,14 @@ then the ledger's fold of the step's terms, its row sums at the steps its trigge
 trace. At a step that needs a list build the loop returns after the drift; Python builds
 the lists (neighbours.py, as the step path does) and calls the loop again to go on from that
 step's forces (`resume`). It stops after a step whose guard raises an alarm (before that
-step's fold: Python then decides, as after any step). What only Python does (recorders'
-writes, list builds, reports) is left to the steps the caller (operations/steploop.py) does
-not give the loop.
+step's fold: Python then decides, as after any step). On one rank alone (no Lees-Edwards
+ring) a DEM scene's build is the loop's own (`Build`): NeighbourSchedule.rebuild's operations
+without the ones it leaves to Python (the spatial sort, every SORT_EVERY steps: the loop then
+returns as above; the balance and the migration do nothing on one rank), and the arrays of the
+last build are handed back (`made`). At 357 grains the round trip through Python at each of
+them cost more than the steps between two builds' forces (~7 us a step). What only Python
+does (recorders' writes, sorts, reports) is left to the steps the caller
+(operations/steploop.py) does not give the loop.
 
 The loop's own bundles below are passed as plain tuples and named again inside, as the
 kernels' (bundles.py).
@@ -27,6 +32,7 @@ kernels' (bundles.py).
 import math
 from collections import namedtuple
 
+import numpy as np
 from numba import njit
 
 from .bundles import Sums
@@ -34,7 +40,7 @@ from .dem import dem_forces
 from .guard import guard_pass
 from .integrate import kick_correct, kick_drift, predict
 from .ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, body_force, fold, kinetic_energy, read_back
-from .neighbours import sheared_displacement
+from .neighbours import build_alone, sheared_displacement, spring_slots, wrap_x_count
 from .barostat import LENGTH_Y, MARGIN, SHEAR_RATE, SHIFT_AT, T_AT, barostat_drift, barostat_kick, stress_of_log
 from .wall_motion import MOVED, TOP, Y, Y_BUILD, rough_sums, top_wall_drift, top_wall_kick, wall_totals
 from ..parallel.rows import copy_images, pack_state, unpack_state
@@ -71,6 +77,12 @@ Wall = namedtuple("Wall", "active pressure rough state const lines rough_rows ro
 # one, its state and constants, and the unwrapped shift of the last build's box at its build,
 # [built.le_unwrapped(t_build)]
 Baro = namedtuple("Baro", "active state const built_unwrapped")
+# the list builds the loop makes itself (NeighbourSchedule.rebuild and build on one rank alone,
+# strips.build_alone): whether it may (else it returns for Python's), the x fold (periodic x,
+# L_x), build_alone's image reach, margin and cell size, the skin and whether the wall lists
+# keep only free grains (Boundary.is_free: rough walls), the first step whose build sorts (it
+# returns for it), and what Python books: the steps of the builds and the x folds counted
+Build = namedtuple("Build", "active periodic length_x image_reach margin cell_min skin free_only sort_at steps folds")
 
 # columns of the impact trace per step and grain, ImpactRecorder's: gid, pos, vel, spin,
 # force, torque, surface points in contact, radius, mass
@@ -275,6 +287,62 @@ def book(books, out, motion, trace, force, torque, k, s, rows):
     return rows
 
 
+@njit(inline="always")
+def build_lists(build, motion, images, s):
+    """NeighbourSchedule.rebuild at step s on one rank alone, with the step path's operations in
+    its order: the x fold (strips.apply_box), pos_ref from the folded positions, then build():
+    strips.build_alone's halo, assembled rows and lists, and forces.py's pack of them (the DEM
+    kernel's fresh spring map, kept and damping). The owned rows keep their order (no sort, no
+    migration), so the kicks' h/m, h/J and the walls' rows stay. Returns the new motion, images,
+    force rows and lists, and the arrays Python adopts."""
+    m = motion
+    n = m.n_own
+    if build.periodic:
+        build.folds[0] += wrap_x_count(m.pos, build.length_x)
+    m.pos_ref[:] = m.pos
+    src, shift, gid, pos, vel, angle, spin, radius, mass, start, index, owner = build_alone(
+        m.gid, m.pos, m.vel, m.angle, m.spin, m.radius, m.mass, m.pos_ref, build.periodic, build.length_x,
+        build.image_reach, build.margin, build.cell_min)
+    n_all = len(gid)
+    touching = np.empty(len(index), np.int64)
+    slot = spring_slots(start, index, gid)
+    kept = np.zeros(n, np.int32)
+    damping = np.full(len(index), np.nan)
+    vel_jump = np.zeros(n_all)
+    motion = Motion(n, pos[:n], vel[:n], angle[:n], spin[:n], m.pos_ref, mass[:n], m.inertia, gid[:n], radius[:n],
+                    m.h_m, m.h_j)
+    im = images
+    images = Images(pos, vel, angle, spin, im.down_sel, im.down_wrap, im.down_buf, im.down_row, im.up_sel, im.up_wrap,
+                    im.up_buf, im.up_row, src, shift, n)
+    rows = (n, pos, vel, angle, spin, radius, mass, gid, vel_jump)  # Rows'
+    lists = (owner, index, touching, slot, kept, damping)  # Lists'
+    made = (src, shift, gid, pos, vel, angle, spin, radius, mass, vel_jump, start, index, owner, touching, slot, kept,
+            damping)
+    return motion, images, rows, lists, made
+
+
+@njit(inline="always")
+def no_made():
+    """`made` before any build of the call: build_lists' arrays and the wall list, empty."""
+    i, f, f2 = np.empty(0, np.int64), np.empty(0), np.empty((0, 2))
+    return (i, f, i, f2, f2, f, f, f, f, f, i, i, i, i, np.empty(0, np.int32), np.empty(0, np.int32), f, i)
+
+
+@njit(inline="always")
+def dem_build(build, motion, images, args, s):
+    """The loop's list build for dem_steps: the new force bundles, and `made` (its wall list empty)."""
+    rows, lists, law = args
+    motion, images, rows, lists, made = build_lists(build, motion, images, s)
+    return motion, images, (rows, lists, law), (*made, np.empty(0, np.int64))
+
+
+@njit(inline="always")
+def no_build(build, motion, images, args, s):
+    """For the entry points whose builds Python makes (DCDEM: its surface points too): never
+    called (build.active is False), typed as a build that changed nothing."""
+    return motion, images, args, no_made()
+
+
 # ---- the step body and its entry points. The body is one function, inlined into each entry
 # point with the scene's force call as a compile-time argument (a global kernel passed inside
 # compiled code, so numba types it as that one function). Each entry point is cached and
@@ -283,34 +351,43 @@ def book(books, out, motion, trace, force, torque, k, s, rows):
 # entry point that took the kernel as a Python argument would not be cached). `args` is the
 # force call's own bundles, passed through. Each runs up to n steps and returns (steps done,
 # the predicted displacement for the next rebuild test, alarm, rows taken, and whether the step
-# after those is drifted and waits for its list build).
+# after those is drifted and waits for its list build, the count of the loop's own list builds
+# and the arrays of the last, `made`).
 # forces: ((force, torque), (force, torque)), the two pairs velocity Verlet swaps each step
 # (semi-implicit Euler uses the first); hists: two History tuples, swapped each step as
 # forces.py swaps the spring lists; buf: the guard's buffer.
 
 @njit(inline="always")
-def steps(force_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, args):
+def steps(force_call, build_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, build,
+          args):
     plan, motion, images, out, books = Plan(*plan), Motion(*motion), Images(*images), Outputs(*out), Books(*books)
-    wall, baro = Wall(*wall[0]), Baro(*wall[1])
-    done, alarm, taken = 0, 0, 0
+    wall, baro, build = Wall(*wall[0]), Baro(*wall[1]), Build(*build)
+    done, alarm, taken, builds = 0, 0, 0, 0
+    made = no_made()
     for k in range(n):
         s = plan.step0 + k + 1
         (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
         old, new = pick(k, hists[0], hists[1])
+        built = plan.resume and k == 0  # (resume: this step's lists were built in Python)
         if k > 0 or not plan.resume:
             if drift(plan, motion, images, wall, baro, f_old, t_old, moved, s):
-                return done, moved, alarm, taken, True
+                if not build.active or s >= build.sort_at:
+                    return done, moved, alarm, taken, True, builds, made
+                motion, images, args, made = build_call(build, motion, images, args, s)
+                build.steps[builds] = s
+                builds += 1
+                built = True
+                refresh(images, plan, baro, s * plan.dt)
         begin_forces(out)
         force_call(args, old, new, plan.dt, sums_of(f_new, t_new, out))
         take_seam(plan, books, out, k)
-        # (resume: this step's lists were built in Python)
-        alarm, moved2 = finish(plan, motion, wall, baro, out, f_new, t_new, f_old, t_old, buf, plan.resume and k == 0)
+        alarm, moved2 = finish(plan, motion, wall, baro, out, f_new, t_new, f_old, t_old, buf, built)
         moved = math.sqrt(moved2)
         done = k + 1
         if alarm:
             break
         taken = book(books, out, motion, trace, f_new, t_new, k, s, taken)
-    return done, moved, alarm, taken, False
+    return done, moved, alarm, taken, False, builds, made
 
 
 @njit(inline="always")
@@ -320,6 +397,6 @@ def dem_call(args, old, new, dt, sums):
 
 
 @njit(cache=True)
-def dem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, lists, law):
-    return steps(dem_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
-                 (rows, lists, law))
+def dem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, build, rows, lists, law):
+    return steps(dem_call, dem_build, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
+                 build, (rows, lists, law))

@@ -2,7 +2,7 @@
 (physics/steploop.py): their own module, so that a DEM scene never imports the DCDEM kernels."""
 from numba import njit
 
-from .steploop import steps
+from .steploop import no_build, steps
 from .dcdem import dcdem_forces, dcdem_forces_walls
 
 
@@ -21,13 +21,14 @@ def dcdem_walls_call(args, old, new, dt, sums):
 
 
 @njit(cache=True)
-def dcdem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, surface, lists, law):
-    return steps(dcdem_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
-                 (rows, surface, lists, law))
+def dcdem_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, build, rows, surface,
+                lists, law):
+    return steps(dcdem_call, no_build, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
+                 build, (rows, surface, lists, law))
 
 
 @njit(cache=True)
-def dcdem_walls_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, rows, surface, lists,
-                      walls, law):
-    return steps(dcdem_walls_call, n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace,
-                 (rows, surface, lists, walls, law))
+def dcdem_walls_steps(n, moved, plan, motion, images, wall, forces, hists, out, buf, books, trace, build, rows,
+                      surface, lists, walls, law):
+    return steps(dcdem_walls_call, no_build, n, moved, plan, motion, images, wall, forces, hists, out, buf, books,
+                 trace, build, (rows, surface, lists, walls, law))
