@@ -99,6 +99,13 @@ CHECK_SAME = 0.01
 # ledger's weighted terms; bytes read and written (partner point and its two neighbours, five
 # per-partner scratch values written and read back), all from L1 at these sizes
 PAIR_FLOPS, PAIR_BYTES = 100, 130
+# the paper's 2-grain oblique impact (its scene, with the impact recorder and energy ledger, no
+# file output), run IMPACT_RUNS times in one process after one untimed run; issue 18 asked for
+# it 3x faster than at commit d3eb7f2 (before the compiled step loop): these us per step, CPU
+# time, the same runs of the same scene on that commit on this machine (2026-12-24, the
+# machine shared: load average ~6; CPU time is the measure that load inflates least)
+IMPACT_RUNS = 5
+IMPACT_BEFORE = {"dem": 328.7, "dcdem": 373.4}
 FLOPS_PER_CYCLE = 2  # a scalar core with two FP pipes, no SIMD (numba does not vectorise this loop)
 
 
@@ -561,6 +568,42 @@ def startup(py: str, cache: Path, method: str) -> float:
         return time.perf_counter() - t0
 
 
+def impact_main(argv) -> int:
+    """`python -m pdcdem.bench impact --method M`: the oblique impact, IMPACT_RUNS timed runs
+    (after one untimed), printed as JSON: steps, median wall and CPU seconds per run."""
+    p = argparse.ArgumentParser(prog="python -m pdcdem.bench impact")
+    p.add_argument("--method", choices=("dem", "dcdem"), required=True)
+    p.add_argument("--runs", type=int, default=IMPACT_RUNS)
+    args = p.parse_args(argv)
+    from mpi4py import MPI
+    from .recorders import ImpactRecorder
+    from .scene import load
+    from .simulation import Simulation
+    walls, cpus, steps = [], [], 0
+    for k in range(args.runs + 1):
+        scene = load("oblique_impact", [f"scene.method={args.method}", "output.progress=false"])
+        sim = Simulation(scene, MPI.COMM_SELF)
+        sim.add_recorder(ImpactRecorder(scene["output.surface_force_time"]))
+        c0, w0 = time.process_time(), time.perf_counter()
+        sim.run(progress=False)
+        if k:  # the first run loads the numba cache
+            walls.append(time.perf_counter() - w0)
+            cpus.append(time.process_time() - c0)
+        steps = sim.step_count
+    print(json.dumps({"method": args.method, "steps": steps, "wall": statistics.median(walls),
+                      "cpu": statistics.median(cpus)}), flush=True)
+    return 0
+
+
+def impact(py: str, method: str) -> dict:
+    r = subprocess.run([py, "-m", "pdcdem.bench", "impact", "--method", method], env=_env(), capture_output=True,
+                       text=True, timeout=900)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    if r.returncode or not lines:
+        raise RuntimeError(f"bench impact failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
+    return json.loads(lines[-1])
+
+
 # ---------------------------------------------------------------- driver
 def _mpiexec() -> list[str]:
     if os.environ.get("PDCDEM_MPIEXEC"):
@@ -911,6 +954,11 @@ def main(argv=None) -> int:
                 loads.append(_load())
     results = _median_rounds(results, ("regime", "n", "method", "points", "ranks"))
     lammps = _median_rounds(lammps, ("regime", "n", "ranks"))
+    impacts = {}
+    if 357 in sizes and 1 in args.ranks:
+        for m in ("dem", "dcdem"):
+            impacts[m] = impact(py, m)
+            say(f"oblique impact {m}: {impacts[m]['cpu'] / impacts[m]['steps'] * 1e6:.1f} us/step (CPU)")
     cold = warm = {}
     if not args.quick:
         with tempfile.TemporaryDirectory() as cache:
@@ -919,7 +967,7 @@ def main(argv=None) -> int:
         say(f"start-up: cold {cold}, warm {warm}")
     loads.append(_load())
     took = time.perf_counter() - t_start
-    run = {"results": results, "lammps": lammps, "cold": cold, "warm": warm, "repeats": repeats, "rounds": rounds,
+    run = {"results": results, "lammps": lammps, "cold": cold, "warm": warm, "impact": impacts, "repeats": repeats, "rounds": rounds,
            "started": started, "loads": loads, "lmp": lmp, "check": check, "took": took, "quick": args.quick,
            "states": {str(n): {k: v for k, v in s.items() if k != "path"} for n, s in states.items()}}
     if args.json:
@@ -1244,6 +1292,8 @@ def render(run: dict) -> str:
         out[-1] += (" In the dense cell the Lees-Edwards shift moves the seam's images by gamma_dot L_y dt a step ("
                     + ", ".join(seam) + f") against a skin of {0.3 * DENSE_RADIUS * 1e3:.0f} mm, hence the frequent "
                     "list builds (LAMMPS's too).")
+    if run.get("impact"):
+        out += ["", "## The paper's 2-grain impact", ""] + impact_table(run)
     if run.get("warm"):
         out += ["", "## Start-up", "",
                 "`python -m pdcdem run shear_cell` for one step, wall time of the whole process (1 rank):", "",
@@ -1325,6 +1375,21 @@ def dcdem_costs(run: dict, f: _Find) -> list[str]:
     return out
 
 
+def impact_table(run: dict) -> list[str]:
+    """The 2-grain impact's section: how it was timed, and per method its run and step times."""
+    out = [f"`oblique_impact` (the paper's oblique impact, 2 grains) through the API with its impact recorder "
+            f"and energy ledger, no file output: the median of {IMPACT_RUNS} runs in one process after an "
+            "untimed one (`python -m pdcdem.bench impact --method M`). `before`: the same case at commit "
+            "d3eb7f2, before the compiled step loop (issue 18's starting point), on this machine.", "",
+            "| method | steps | whole impact (wall) | us per step (wall) | us per step (CPU) | before (CPU) |",
+            "| --- | --- | --- | --- | --- | --- |"]
+    for m, r in run["impact"].items():
+        before = IMPACT_BEFORE.get(m) or float("nan")
+        out.append(f"| {m.upper()} | {r['steps']} | {r['wall'] * 1e3:.1f} ms | {r['wall'] / r['steps'] * 1e6:.1f} "
+                   f"| {r['cpu'] / r['steps'] * 1e6:.1f} | {before:.1f} |")
+    return out
+
+
 def targets(run: dict) -> list[str]:
     f = _Find(run["results"], run["lammps"])
     rows = ["| target | where we stand | met |", "| --- | --- | --- |"]
@@ -1338,8 +1403,24 @@ def targets(run: dict) -> list[str]:
                 rows.append(f"| DEM at least as fast as LAMMPS on 1 rank, {regime} N = {n} | pdcdem/LAMMPS = {ratio:.2f} "
                             f"({'gap: ' + format(1 / ratio, '.2f') + 'x slower' if ratio < 1 else 'faster'}) "
                             f"| {'yes' if ratio >= 1 else 'no'} |")
+    d, lm, c = f("dilute", 357, "dem", None, 1), f.lmp("dilute", 357, 1), f("dilute", 357, "dcdem", 90, 1)
+    if d and lm:  # issue 18: the paper's own size
+        ratio = _rate(d) / _rate(lm)
+        rows.append(f"| DEM at least as fast as LAMMPS on 1 rank, dilute N = 357 (the paper's cell) | pdcdem/LAMMPS = "
+                    f"{ratio:.2f} ({_step(d) * 1e6:.1f} vs {_step(lm) * 1e6:.1f} us a step) | {'yes' if ratio >= 1 else 'no'} |")
+    if d and c:
+        x = _step(c) / _step(d)
+        rows.append(f"| DCDEM Np = 90 step <= 2x DEM step, dilute N = 357 (1 rank) | {x:.2f}x | {'yes' if x <= 2 else 'no'} |")
+    for m, r in (run.get("impact") or {}).items():
+        before = IMPACT_BEFORE.get(m)
+        if before:
+            x = before / (r["cpu"] / r["steps"] * 1e6)
+            rows.append(f"| 2-grain impact >= 3x faster than at d3eb7f2 ({m.upper()}, CPU per step) | {x:.1f}x "
+                        f"| {'yes' if x >= 3 else 'no'} |")
     for regime in ("dilute", "dense"):
         for n in f.sizes(regime):
+            if regime == "dilute" and n == 357:
+                continue  # (its own, tighter, target above)
             d, c = f(regime, n, "dem", None, 1), f(regime, n, "dcdem", 90, 1)
             if d and c:
                 x = _step(c) / _step(d)
@@ -1423,6 +1504,8 @@ def _case_main(argv) -> int:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "impact":
+        sys.exit(impact_main(sys.argv[2:]))
     if len(sys.argv) > 1 and sys.argv[1] == "case":
         sys.exit(_case_main(sys.argv[2:]))
     if len(sys.argv) > 1 and sys.argv[1] == "prepare":

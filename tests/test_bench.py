@@ -116,7 +116,7 @@ Neighbor list builds = 2
     assert got["version"] == "29 Sep 2021 - Update 2"
 
 
-def test_the_summary_and_targets_are_computed_from_the_rows():
+def test_the_summary_and_targets_are_computed_from_the_rows(monkeypatch):
     def row(regime, n, method, points, ranks, ms, z=1.8, **extra):
         return dict(regime=regime, n=n, method=method, points=points, ranks=ranks, steps=100, median=ms * 0.1,
                     timers={"contacts": ms * 5e-4}, contacts_per_grain=z, pressure=800.0, rss_per_grain=1e3, **extra)
@@ -127,7 +127,9 @@ def test_the_summary_and_targets_are_computed_from_the_rows():
                    point_pairs_evaluated=1e6, recall_reads=1e6)]
     lmp = [dict(regime="dilute", n=357, ranks=1, steps=100, median=0.001, contacts_per_grain=0.05, pressure=1.0),
            dict(regime="dense", n=57120, ranks=1, steps=100, median=2.5, contacts_per_grain=1.8, pressure=800.0)]
-    run = dict(results=results, lammps=lmp, warm={}, cold={})
+    monkeypatch.setattr(bench, "IMPACT_BEFORE", {"dem": 300.0, "dcdem": 0.0})  # (0: not measured, no target)
+    impact = {m: dict(method=m, steps=200, wall=0.02, cpu=0.012) for m in ("dem", "dcdem")}  # 60 us a step
+    run = dict(results=results, lammps=lmp, warm={}, cold={}, impact=impact)
     text = "\n".join(bench.summary(run))
     assert "0.33x LAMMPS's speed" in text  # dilute: 1 ms / 3 ms
     assert "1.04x" in text                # dense: 25 ms / 24 ms
@@ -138,7 +140,13 @@ def test_the_summary_and_targets_are_computed_from_the_rows():
     assert any("dense N = 57120 | pdcdem/LAMMPS = 1.04" in r and r.endswith("| yes |") for r in rows)
     assert any("dense N = 57120 (1 rank) | 5.0x | no |" in r for r in rows)
     assert any("2-rank efficiency >= 85% at dense N = 57120, DEM | 92% | yes |" in r for r in rows)
-    assert "Targets: 4 of 5 met; missed: DCDEM Np = 90 step <= 4x DEM step, dense N = 57120 (1 rank)." in text
+    assert any("dilute N = 357 (the paper's cell) | pdcdem/LAMMPS = 0.33 (30.0 vs 10.0 us a step) | no |" in r for r in rows)
+    assert any("DCDEM Np = 90 step <= 2x DEM step, dilute N = 357 (1 rank) | 2.00x | yes |" in r for r in rows)
+    assert any("2-grain impact >= 3x faster than at d3eb7f2 (DEM, CPU per step) | 5.0x | yes |" in r for r in rows)
+    assert not any("(DCDEM, CPU per step)" in r for r in rows)
+    assert ("Targets: 5 of 7 met; missed: DEM at least as fast as LAMMPS on 1 rank, dilute N = 357 (the paper's cell); "
+            "DCDEM Np = 90 step <= 4x DEM step, dense N = 57120 (1 rank).") in text
+    assert "| DEM | 200 | 20.0 ms | 100.0 | 60.0 | 300.0 |" in bench.impact_table(run)
 
 
 # ---------------------------------------------------------------- ./run lammps (the install path)
