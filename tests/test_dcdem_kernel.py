@@ -33,7 +33,7 @@ from pdcdem.contact.law import law_array
 from pdcdem.physics.bundles import (LOG_WIDTH, ST_CONTACTS, ST_LOST_CENTRE, STATS_SIZE, History, Lists, Rows, Sums,
                                     Surface)
 from pdcdem.physics.dcdem import (dcdem_forces, half_arc, partner_window, partners_in_window, partners_on_arc,
-                                  point_overlap, search_ranges)
+                                  point_overlap, search_ranges, trim_window)
 from pdcdem.physics.ledger import accumulator
 from pdcdem.physics.surface import arc_range, chord_normal, place_surface_points, point_table
 from pdcdem.simulation import Simulation
@@ -440,14 +440,21 @@ def kernel_point_pairs(pos, r, angle, points, n_p, reach, measure):
     bound, then the overlap itself."""
     out = np.empty(n_p, np.int64)
     d = float(np.hypot(*(pos[1] - pos[0])))
-    found, k_lo, k_hi, w_lo, w_hi, tol = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0], r[1],
-                                                       angle[0], angle[1], d, reach, measure, n_p)
+    found, k_lo, k_hi, w_lo, w_hi, tol, s_a2, s_b2 = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0],
+                                                                   r[1], angle[0], angle[1], d, reach, measure, n_p)
     pairs = []
     if not found:
         return pairs
+    if w_hi >= w_lo and s_b2 < np.inf:  # the kernel trims B's window to s_b
+        w_lo, w_hi = w_lo % n_p, w_hi + w_lo % n_p - w_lo
+        w_lo, w_hi = trim_window(points, 1, w_lo, w_hi, pos[0, 0], pos[0, 1], s_b2)
+        if w_hi < w_lo:
+            return pairs
     for k in range(k_lo, k_hi + 1):
         i = k % n_p
         rix, riy = points[0, i]
+        if (rix - pos[1, 0]) ** 2 + (riy - pos[1, 1]) ** 2 >= s_a2:  # the kernel's skip of points beyond s_a
+            continue
         args = (measure, pos[0, 0], pos[0, 1], 1 / r[0])
         m = partners_in_window(points, rix, riy, 1, w_lo, w_hi, reach, out, *args, pos[1, 0], pos[1, 1], 1 / r[1], tol)
         if m < 0:
@@ -512,7 +519,7 @@ def test_search_bound_keeps_every_overlapping_point_pair_in_order(measure):
                 plain_pairs += [(i, int(j)) for j in out[:m] if overlap_of(points, pos, i, int(j), measure) > 0.0]
             assert got == plain_pairs, seed
             overlapping += 1
-            found, k0, k1, v0, v1, _ = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0], r[1], angle[0],
+            found, k0, k1, v0, v1, _, _, _ = search_ranges(pos[0, 0], pos[0, 1], pos[1, 0], pos[1, 1], r[0], r[1], angle[0],
                                                       angle[1], d, reach, measure, n_p)
             searched += (k1 - k0 + 1) * max(v1 - v0 + 1, 1)
             plain += (k_hi - k_lo + 1) * max(w_hi - w_lo + 1, 1)

@@ -148,10 +148,12 @@ def half_arc_bound(r_self, dist, r_reach):
 
 @njit(inline="always")
 def search_ranges(xa, ya, xb, yb, r_a, r_b, angle_a, angle_b, d, reach, measure, n_p):
-    """(found, k_lo, k_hi, w_lo, w_hi, tol) of a pair whose centres are d apart: the arc of A
-    to search [k_lo, k_hi] (mod Np), B's window [w_lo, w_hi] (empty: the per-point arcs
-    decide, partners_on_arc) and the round-off tolerance of overlap_bound; found is False when
-    no point pair of the two can overlap."""
+    """(found, k_lo, k_hi, w_lo, w_hi, tol, s_a2, s_b2) of a pair whose centres are d apart: the
+    arc of A to search [k_lo, k_hi] (mod Np), B's window [w_lo, w_hi] (empty: the per-point
+    arcs decide, partners_on_arc), the round-off tolerance of overlap_bound, and the squares
+    of the radii s_a about B's centre and s_b about A's beyond which no point of A, of B, can
+    overlap (inf where the reach's own ranges are kept); found is False when no point pair
+    of the two can overlap."""
     # Which point pairs can overlap (the bound). With radial normals (exact for the chord
     # normals of equi-spaced points, up to round-off) a point pair w = r_A^i - r_B^j,
     # |w| < reach, has own measure (R_A^2 - |r_B^j - x_A|^2 + |w|^2) / (2 R_A) and B's
@@ -193,25 +195,54 @@ def search_ranges(xa, ya, xb, yb, r_a, r_b, angle_a, angle_b, d, reach, measure,
             (r_b * r_b + d * d - (r_a + reach) ** 2) / (2.0 * r_b * d) > -0.5:
         psi = half_arc_bound(r_a, d, s_a)
         if psi < 0.0:
-            return False, 0, -1, 0, -1, 0.0
+            return False, 0, -1, 0, -1, 0.0, 0.0, 0.0
         phi = math.atan2(yb - ya, xb - xa)
         k_lo, k_hi = arc_range(phi, psi, angle_a, n_p)
         psb = half_arc_bound(r_b, d, s_b)
         if psb < 0.0:
-            return False, 0, -1, 0, -1, 0.0
+            return False, 0, -1, 0, -1, 0.0, 0.0, 0.0
         w_lo, w_hi = arc_range(phi + math.pi, psb, angle_b, n_p)
         if w_hi - w_lo + 3 >= n_p:
             w_lo, w_hi = 0, -1
         else:
             w_lo, w_hi = w_lo - 1, w_hi + 1
+        # the arcs are rounded out to whole points (psi, psb are upper bounds, the window one
+        # point wider): their end points can lie beyond s_a, s_b, where the kernel skips them
+        # (A's per point, B's by trim_window) before the distances of the window search
+        return True, k_lo, k_hi, w_lo, w_hi, tol, s_a * s_a, s_b * s_b
     else:
         # only the arc of A within R_B + reach of B's centre can find partners
         psi = half_arc(r_a, d, r_b + reach)
         if psi < 0.0:
-            return False, 0, -1, 0, -1, 0.0
+            return False, 0, -1, 0, -1, 0.0, 0.0, 0.0
         k_lo, k_hi = arc_range(math.atan2(yb - ya, xb - xa), psi, angle_a, n_p)
         w_lo, w_hi = partner_window(d, xa - xb, ya - yb, r_a, r_b, angle_b, reach, n_p)
-    return True, k_lo, k_hi, w_lo, w_hi, tol
+    return True, k_lo, k_hi, w_lo, w_hi, tol, np.inf, np.inf
+
+
+@njit(inline="always")
+def trim_window(points, b, w_lo, w_hi, xa, ya, s_b2):
+    """B's window [w_lo, w_hi] (w_lo in [0, Np), w_hi < w_lo + Np) without the points at
+    either end beyond s_b of A's centre, which no point of A overlaps (search_ranges): the
+    partners with dx > 0 stay, in their order. (w_lo, w_hi) with w_lo > w_hi when none is
+    left: the pair then has no point pair that overlaps. The points of the window stay
+    consecutive, so partners_in_window still searches a range shorter than the circle; a
+    point it leaves out within round-off of the reach has dx <= 0 and decides nothing."""
+    n_p = points.shape[1]
+    while w_lo <= w_hi:
+        j = w_lo if w_lo < n_p else w_lo - n_p
+        if not ((points[b, j, 0] - xa) ** 2 + (points[b, j, 1] - ya) ** 2 >= s_b2):
+            break
+        w_lo += 1
+    while w_hi > w_lo:
+        j = w_hi if w_hi < n_p else w_hi - n_p
+        if not ((points[b, j, 0] - xa) ** 2 + (points[b, j, 1] - ya) ** 2 >= s_b2):
+            break
+        w_hi -= 1
+    if w_lo >= n_p:
+        w_lo -= n_p
+        w_hi -= n_p
+    return w_lo, w_hi
 
 
 # The spring-list helpers below take the lists' arrays, not the History bundle: numba keeps
@@ -315,7 +346,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         n_touch += not (d2 >= gap_max * gap_max)
     for c in range(n_touch):
         s = touching[c]
-        a, b = nbr_owner[s], nbr_index[s]
+        # rows as unsigned: numba indexes them without the wrap code of a negative index
+        a, b = np.uint32(nbr_owner[s]), np.uint32(nbr_index[s])
         if a > done:
             done = dropped_until(a, done, old_count, old_partner, old_point, old_xi, old_weight, new.count, new.partner,
                                  new.point, kept, law, energy)
@@ -331,8 +363,8 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             reach += overlap
         if d >= r_a + r_b + reach:
             continue
-        found, k_lo, k_hi, w_lo, w_hi, tol = search_ranges(xa, ya, xb, yb, r_a, r_b, angle[a], angle[b], d, reach,
-                                                           measure, n_p)
+        found, k_lo, k_hi, w_lo, w_hi, tol, s_a2, s_b2 = search_ranges(xa, ya, xb, yb, r_a, r_b, angle[a], angle[b],
+                                                                       d, reach, measure, n_p)
         if not found:
             continue
         inv_ra, inv_rb = 1.0 / r_a, 1.0 / r_b
@@ -353,7 +385,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             else:
                 place_grain(pos, angle, radius, b, table_c, table_s, points)
                 placed[b] = 1
-        c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
+        c_n = 0.0  # C_n, at the pair's first point in contact (many pairs searched have none)
         first = new.count[a]  # this pair's springs are stored from here
         old_first, old_last = 0, -2  # partner_slots, at the pair's first point in contact
         first_row = sums.contact_count[0]
@@ -370,10 +402,16 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         # same points, without an integer division per point
         w_hi += w_lo % n_p - w_lo
         w_lo = w_lo % n_p
+        if w_hi >= w_lo and s_b2 < np.inf:
+            w_lo, w_hi = trim_window(points, b, w_lo, w_hi, xa, ya, s_b2)
+            if w_hi < w_lo:
+                continue
         i = k_lo % n_p - 1
         for k in range(k_lo, k_hi + 1):
             i = i + 1 if i + 1 < n_p else 0
             rix, riy = points[a, i, 0], points[a, i, 1]
+            if (rix - xb) ** 2 + (riy - yb) ** 2 >= s_a2:  # beyond s_a: no partner can overlap
+                continue
             n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
                                      inv_rb, tol)
             if n_j < 0:
@@ -418,6 +456,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             vt_i = vt_sum / al_sum
             if old_last == -2:
                 old_first, old_last = partner_slots(old_count, old_partner, a, gid[b])
+                c_n = damping_n(law, reduced_mass(mass[a], mass[b]))
             slot = recall_in(old_partner, old_point, gid[b], i, a, old_first, old_last)
             xi_old = old_xi[a, slot] if slot >= 0 else 0.0
             xi = xi_old + vt_i * dt_hist
