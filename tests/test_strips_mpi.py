@@ -197,3 +197,47 @@ def test_balance_moves_edges_to_even_the_work():
     sim.run(1)
     assert int(strips.sum([len(sim.grains)])[0]) == 120
     assert np.all(strips.owner(sim.grains.pos[:, 1]) == strips.rank)
+
+
+@pytest.mark.mpi(min_size=2)
+@pytest.mark.parametrize("integrator", ["velocity_verlet", "semi_implicit_euler"])
+def test_guard_predicts_the_sheared_rebuild_test_exactly(monkeypatch, integrator):
+    """A Lees-Edwards cell's rebuild test reads D from the guard's reduction of the step
+    before (no collective of its own): at every step it is the value the test's own
+    reduction of the drifted positions gives, to the bit."""
+    from pdcdem.operations.neighbours import NeighbourSchedule
+    from pdcdem.physics.neighbours import sheared_displacement
+    s = scene("lees_edwards_shear", "dem", domain__shear_rate=10.0, time__integrator=integrator)
+    sim = Simulation(s, WORLD)
+    own = NeighbourSchedule._sheared_due
+    used, wrong = [], []
+
+    def checked(nb, d=None):
+        g, box = nb.sim.grains, nb.sim.plan.box
+        direct = nb.sim.strips.max([sheared_displacement(g.pos, g.pos_ref, len(g), box.shear_rate * (nb.sim.t - nb.t_build),
+                                                         0.5 * box.length_y)])[0]
+        used.append(d is not None)
+        if d is not None and d != direct:
+            wrong.append((nb.sim.step_count, d, direct))
+        return own(nb, d)
+
+    monkeypatch.setattr(NeighbourSchedule, "_sheared_due", checked)
+    rebuilds = sim.rebuilds
+    sim.run(400)
+    assert wrong == [] and all(used[1:]) and sim.rebuilds - rebuilds >= 5, (wrong[:3], sum(used), sim.rebuilds)
+
+
+@pytest.mark.mpi(min_size=2)
+def test_halo_refresh_sends_one_message_per_peer():
+    """A ring of two ranks links each strip to the other twice (below and above): the refresh
+    sends both links' rows in one message, whose array the links' buffers are views of."""
+    if WORLD.size != 2:
+        pytest.skip("a ring of two ranks")
+    sim = Simulation(scene("lees_edwards_shear", "dem"), WORLD)
+    plan = sim.plan
+    assert len(plan.sends) == len(plan.recvs) == 2 and len(plan.messages) == 1
+    peer, send, recv = plan.messages[0]
+    assert peer == 1 - WORLD.rank
+    assert all(np.shares_memory(buf, send) for *_, buf in plan.sends)
+    assert all(np.shares_memory(buf, recv) for *_, buf in plan.recvs)
+    assert len(send) == sum(len(sel) for _, _, _, sel, _, _ in plan.sends)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..physics.bundles import ST_LOST_CENTRE, ST_MAX_OVERLAP, ST_MAX_OVERLAP_GID, ST_MAX_POINTS, STATS_SIZE
 from ..physics.guard import (GF_ALARM, GF_LOST_CENTRE, GF_MAX_POINTS, GF_MOVED, GF_NONFINITE, GF_OVERFLOW, GF_OVERLAP,
-                             GF_STOP, GUARD_FLAGS, guard_pass)
+                             GF_STOP, GUARD_FLAGS, guard_pass, next_sheared2)
 
 
 class SimulationError(RuntimeError):
@@ -45,16 +45,32 @@ class Guard:
                                  buf)
         sim._checked = None
         alarm, moved = checked
+        nb = sim.neighbours
+        sheared = self.next_sheared(sim) if nb.predicts_sheared else None
         if sim.strips.size > 1:
+            if sheared is not None:  # a ring's rebuild test reads the sheared one, not the plain one
+                buf[STATS_SIZE + GF_MOVED] = sheared
             buf = sim.strips.guard_reduction(buf, STATS_SIZE)
             flags = buf[STATS_SIZE:]
             alarm, moved = flags[GF_ALARM], flags[GF_MOVED]
             stats = buf[:STATS_SIZE]
             stats[ST_MAX_OVERLAP], stats[ST_MAX_POINTS] = flags[GF_OVERLAP], flags[GF_MAX_POINTS]
+            if sheared is not None:
+                sheared, moved = moved, math.inf  # (the plain displacement was not reduced)
         sim.stats = stats
-        sim.neighbours.predicted_move = math.sqrt(moved)  # for the next step's rebuild test
+        nb.predicted_move = math.sqrt(moved)  # for the next step's rebuild test
+        # a Lees-Edwards cell's, for the next step only (the compiled loop does not keep it)
+        nb.predicted_sheared = None if sheared is None else (sim.step_count + 1, math.sqrt(sheared))
         if alarm:
             self.alarm(buf[STATS_SIZE:])
+
+    def next_sheared(self, sim) -> float:
+        """This rank's squared displacement relative to the shear flow after the next drift
+        (NeighbourSchedule._sheared_due's D, at that step's time)."""
+        g, box, nb = sim.grains, sim.plan.box, sim.neighbours
+        strain = box.shear_rate * ((sim.step_count + 1) * sim.dt - nb.t_build)  # as the step computes sim.t - t_build
+        return next_sheared2(len(g), g.pos, g.vel, g.force, sim.integrator.kick[0], g.pos_ref, sim.dt, strain,
+                             0.5 * box.length_y)
 
     def alarm(self, flags):
         """What the guard stops on (or warns of), from the reduced flags: the same on every rank."""

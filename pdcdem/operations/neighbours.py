@@ -52,13 +52,22 @@ class NeighbourSchedule:
         self.rebuilds = 0
         self.balanced_at = self.sorted_at = 0
         self.predicted_move = None
+        # a Lees-Edwards cell's D after the next drift (guard.next_sheared), with the step it is for
+        self.predicted_sheared = None
         self.build_step, self.t_build = 0, 0.0
+
+    @property
+    def predicts_sheared(self) -> bool:
+        """The guard predicts the sheared rebuild test's D (a Lees-Edwards cell whose grains
+        only drift between the guard and the test: no barostat rescale, no test fault)."""
+        sim = self.sim
+        return sim.strips.ring and sim.boundary is None and sim.fault is None
 
     def start(self, build_step: int = 0):
         """Sort, build the halo and lists of the positions at `build_step` (pos_ref) and
         refresh the halo: at the start, and at a restore with the checkpoint's last build."""
         sim = self.sim
-        self.predicted_move = None
+        self.predicted_move = self.predicted_sheared = None
         self.balanced_at = sim.step_count
         self.sort()
         # a barostat restored from a checkpoint: the halo of its last build, in that build's box
@@ -92,7 +101,8 @@ class NeighbourSchedule:
             return True
         if sim.strips.ring:
             self.predicted_move = None
-            return self._sheared_due()
+            predicted, self.predicted_sheared = self.predicted_sheared, None
+            return self._sheared_due(predicted[1] if predicted and predicted[0] == sim.step_count else None)
         moved, self.predicted_move = self.predicted_move, None
         if moved is None:
             g = sim.grains
@@ -106,7 +116,7 @@ class NeighbourSchedule:
         seam = abs(sim.strips.seam_growth(sim.plan.box, sim.t, self.t_build)) if sim.strips.ring else 0.0
         return 2.0 * moved + seam + extra > self.skin
 
-    def _sheared_due(self) -> bool:
+    def _sheared_due(self, d: float | None = None) -> bool:
         """The rebuild test of a Lees-Edwards cell, in sheared coordinates. A grain's motion
         since the build is split into the affine shear flow gamma_dot (y_ref - L_y/2) dt_b
         along x and the rest, of largest size D (reduced over the ranks). Two grains within
@@ -116,13 +126,15 @@ class NeighbourSchedule:
         (L_y/2 + skin) dt_b along x, is what the halo's periodic x images must cover
         (x_margin beyond their reach): the lists then last while the grains' motion relative
         to the flow is small, not while the flow carries the top and bottom rows half a skin
-        (which in fast shear was every step or two)."""
+        (which in fast shear was every step or two). d: D as the last guard reduced it
+        (guard.next_sheared, exact), else reduced here."""
         sim = self.sim
         g, box = sim.grains, sim.plan.box
         dt_b = sim.t - self.t_build
         strain = abs(box.shear_rate * dt_b)
-        d = sim.strips.max([sheared_displacement(g.pos, g.pos_ref, len(g), box.shear_rate * dt_b,
-                                                 0.5 * box.length_y)])[0]
+        if d is None:
+            d = sim.strips.max([sheared_displacement(g.pos, g.pos_ref, len(g), box.shear_rate * dt_b,
+                                                     0.5 * box.length_y)])[0]
         # a barostat's cell: its rescale this step and the seam copies' y shift, and dX's
         # growth beyond the flow's gamma_dot L_y dt_b of the build's height
         extra = getattr(sim.boundary, "rescale_margin", 0.0)

@@ -38,7 +38,7 @@ def halo_counts(sim) -> dict:
     plan = sim.plan
     received = sum(len(buf) for _, source, _, buf in plan.recvs if source != sim.strips.rank)
     sent_rows = sum(len(sel) for _, dest, _, sel, _, _ in plan.sends if dest != sim.strips.rank)
-    messages = sum(1 for _, dest, *_ in plan.sends if dest != sim.strips.rank)
+    messages = len(plan.messages)  # one per peer rank (both links of a ring of two in one)
     return {"halo_rows": int(received), "image_rows": int(len(plan.image_src)), "sent_rows": int(sent_rows),
             "messages": int(messages), "bytes": int(sent_rows * STATE_WIDTH * BYTES)}
 

@@ -424,7 +424,20 @@ class Strips:
             parts.append(buf)
         MPI.Request.Waitall(requests)
         self.wait_seconds += MPI.Wtime() - t0
+        plan.messages = self._peer_messages(plan)
         return parts[0] if len(parts) == 1 else (np.concatenate(parts) if parts else np.empty((0, STATIC_WIDTH)))
+
+    def _peer_messages(self, plan: "HaloPlan") -> list:
+        """One refresh message each way per peer rank: the state buffers of the links to one
+        peer (both links in a ring of two ranks) become views of one array, in direction
+        order on both sides (a sender's link d is its receiver's link d). Two messages per
+        peer cost the step two more mpi4py calls and a second matching for the same bytes."""
+        messages = []
+        for peer in dict.fromkeys(dest for _, dest, *_ in plan.sends if dest != self.rank):
+            send = _joined(plan.sends, lambda s: s[1] == peer, 5)
+            recv = _joined(plan.recvs, lambda r: r[1] == peer, 3)
+            messages.append((peer, send, recv))
+        return messages
 
     def _sources(self):
         """(direction, rank) of the messages this strip receives: direction -1 from the strip
@@ -438,7 +451,8 @@ class Strips:
         """Write the current state of every halo copy into its row of `asm` (forward
         communication): the same send lists as at the build, the Lees-Edwards copies at the
         current dX(t) and with the velocity jump, then the periodic x images. One
-        non-blocking exchange of state rows with each neighbour strip."""
+        non-blocking exchange of state rows with each neighbour rank (one message each way,
+        both links of a ring of two ranks in it)."""
         t0 = MPI.Wtime()
         if plan.sends or plan.recvs:  # none on one rank with walls: x images only
             self._refresh_strips(plan, asm, t)
@@ -448,17 +462,15 @@ class Strips:
 
     def _refresh_strips(self, plan: "HaloPlan", asm, t: float):
         """The copies from the neighbour strips (and through a one-rank ring's seam, from this
-        strip itself): one non-blocking exchange with each neighbour."""
-        sent, requests = {}, []
+        strip itself): one non-blocking exchange with each neighbour rank (plan.messages)."""
+        sent = {}
+        # the receives first: a message that arrives before its receive is posted is copied twice
+        requests = [self.comm.Irecv(recv, source=peer, tag=_REFRESH_TAG) for peer, _, recv in plan.messages]
         for direction, dest, seam, sel, wrap, buf in plan.sends:
             dx, dy, du = self._seam_move(direction, t, plan.t_build, plan.box) if seam else (0.0, 0.0, 0.0)
             pack_state(sel, wrap, asm.pos, asm.vel, asm.angle, asm.spin, buf, dx, dy, du, seam)
             sent[direction] = buf
-            if dest != self.rank:
-                requests.append(self.comm.Isend(buf, dest=dest, tag=_REFRESH_TAG + direction))
-        for direction, source, _, buf in plan.recvs:
-            if source != self.rank:
-                requests.append(self.comm.Irecv(buf, source=source, tag=_REFRESH_TAG + direction))
+        requests += [self.comm.Isend(send, dest=peer, tag=_REFRESH_TAG) for peer, send, _ in plan.messages]
         t1 = MPI.Wtime()
         MPI.Request.Waitall(requests)
         self.wait_seconds += MPI.Wtime() - t1
@@ -552,7 +564,7 @@ class Strips:
 
 _HALO_TAG = 10     # + direction (-1, +1): the two halo messages of a list build
 _MIGRATE_TAG = 20
-_REFRESH_TAG = 30  # + direction: the two state messages of a step
+_REFRESH_TAG = 30  # the state message of a step to each peer
 
 
 @dataclasses.dataclass
@@ -571,6 +583,22 @@ class HaloPlan:
     image_shift: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
     n_halo: int = 0
     vel_jump: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(0))
+    # (peer rank, send array, receive array): the refresh's one message each way per peer,
+    # whose arrays the sends' and recvs' state buffers are views of (Strips._peer_messages)
+    messages: list = dataclasses.field(default_factory=list)
+
+
+def _joined(links: list, wanted, at: int) -> np.ndarray:
+    """One state array for the links that are `wanted`, their buffers (tuple slot `at`)
+    replaced in `links` by consecutive row views of it."""
+    picked = [k for k, link in enumerate(links) if wanted(link)]
+    joined = np.empty((sum(len(links[k][at]) for k in picked), STATE_WIDTH))
+    row = 0
+    for k in picked:
+        n = len(links[k][at])
+        links[k] = (*links[k][:at], joined[row:row + n], *links[k][at + 1:])
+        row += n
+    return joined
 
 
 def largest_strip_count(lo: float, hi: float, reach: float, open_ends: bool = False) -> int:

@@ -44,6 +44,23 @@ def next_displacement2(a, pos, vel, force, km, pos_ref, dt):
     return dx * dx + dy * dy
 
 
+@njit(cache=True)
+def next_sheared2(n, pos, vel, force, kick_m, pos_ref, dt, strain, y_mid):
+    """neighbours.sheared_displacement, squared, of the positions the next step's kick (kick_m:
+    its h/m per grain) and drift will give, with next_displacement2's operations for them:
+    the Lees-Edwards rebuild test then rides on this step's reduction instead of a collective
+    of its own (strain: gamma_dot (t_next - t_build), the flow at rest at y_mid)."""
+    m = 0.0
+    for a in range(n):
+        km = kick_m[a]
+        x = pos[a, 0] + dt * (vel[a, 0] + km * force[a, 0])
+        y = pos[a, 1] + dt * (vel[a, 1] + km * force[a, 1])
+        dx = x - pos_ref[a, 0] - strain * (pos_ref[a, 1] - y_mid)
+        dy = y - pos_ref[a, 1]
+        m = max(m, dx * dx + dy * dy)
+    return m
+
+
 @njit(inline="always")
 def state_sum(a, pos, vel, spin, force, torque):
     return pos[a, 0] + pos[a, 1] + vel[a, 0] + vel[a, 1] + spin[a] + force[a, 0] + force[a, 1] + torque[a]
