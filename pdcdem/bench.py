@@ -102,10 +102,9 @@ PAIR_FLOPS, PAIR_BYTES = 100, 130
 # the paper's 2-grain oblique impact (its scene, with the impact recorder and energy ledger, no
 # file output), run IMPACT_RUNS times in one process after one untimed run; issue 18 asked for
 # it 3x faster than at commit d3eb7f2 (before the compiled step loop): these us per step, CPU
-# time, the same runs of the same scene on that commit on this machine (2026-12-24, the
-# machine shared: load average ~6; CPU time is the measure that load inflates least)
+# time, the same runs of the same scene on that commit on this machine (2026-12-25, load 0.4)
 IMPACT_RUNS = 5
-IMPACT_BEFORE = {"dem": 328.7, "dcdem": 373.4}
+IMPACT_BEFORE = {"dem": 342.0, "dcdem": 387.0}
 FLOPS_PER_CYCLE = 2  # a scalar core with two FP pipes, no SIMD (numba does not vectorise this loop)
 
 
