@@ -208,12 +208,16 @@ def finish_run(run):
 # step, writes a final snapshot and checkpoint, and exits 0. Caught from the start of `main`,
 # before MPI and the run are set up: a signal that comes while the run is being built stops it
 # after one step. A second SIGINT ends the run at once (KeyboardInterrupt; under MPI every rank
-# is ended with it, none left waiting), keeping the last checkpoint.
-_TERM = SimpleNamespace(seen=None, at=0.0, sim=None, previous={})
+# is ended with it, none left waiting), keeping the last checkpoint. A signal that comes once the
+# run has ended (a scheduler's warning racing the run's own end) is ignored until the process
+# exits: the run is complete and exits 0, rather than being killed while it shuts down.
+_TERM = SimpleNamespace(seen=None, at=0.0, sim=None, done=False, previous={})
 
 
 def _on_signal(signum, frame):
     import signal
+    if _TERM.done:
+        return
     name = signal.Signals(signum).name
     # a second Ctrl-C forces the end; one that follows within a second is the same Ctrl-C
     # delivered twice (by the terminal and again by a launcher that forwards it)
@@ -234,7 +238,7 @@ def _catch_term(on: bool):
                 _TERM.previous[sig] = signal.signal(sig, _on_signal)
             elif _TERM.previous.get(sig) is not None:
                 signal.signal(sig, _TERM.previous.pop(sig))
-    _TERM.seen, _TERM.sim = None, None
+    _TERM.seen, _TERM.sim, _TERM.done = None, None, False
 
 
 def _continue_command(args, checkpoint) -> str:
@@ -279,7 +283,7 @@ def cmd_run(args, comm) -> int:
         raise
     finally:
         signal_seen = _TERM.seen
-        _catch_term(False)
+        _TERM.sim, _TERM.done = None, True
         if run is not None:
             release_run(run)
     n_grains = int(sim.strips.sum([len(sim.grains)])[0])
@@ -360,6 +364,22 @@ def run_cli(args) -> int:
     """`run`, with every error turned into a message and an exit code (on every rank)."""
     _catch_term(True)
     from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    prefix = f"pdcdem (rank {comm.Get_rank()}/{comm.Get_size()})" if comm.Get_size() > 1 else "pdcdem"
+    try:
+        return _run_cli(args, comm, prefix)
+    finally:
+        # `python -m pdcdem` ignores a SIGTERM from here until the process has exited (MPI_Finalize
+        # included; at interpreter exit Python resets its own handlers but keeps SIG_IGN); a
+        # caller in the same process gets its own handlers back
+        if __name__ == "__main__":
+            import signal
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        else:
+            _catch_term(False)
+
+
+def _run_cli(args, comm, prefix) -> int:
     from .io.checkpoint import CheckpointError
     from .io.collective import NoSpace, WriteFailed
     from .io.h5md import OutputError
@@ -367,9 +387,6 @@ def run_cli(args) -> int:
     from .parallel.strips import DecompositionError
     from .scene import SceneError
     from .simulation import SimulationError
-
-    comm = MPI.COMM_WORLD
-    prefix = f"pdcdem (rank {comm.Get_rank()}/{comm.Get_size()})" if comm.Get_size() > 1 else "pdcdem"
     try:
         return cmd_run(args, comm)
     except (SceneError, DecompositionError, CheckpointError, OutputError, LockError, NoSpace) as e:

@@ -115,7 +115,9 @@ def test_a_second_run_into_the_same_output_is_refused_by_name(tmp_path):
                              stderr=subprocess.PIPE, text=True, env=env(), cwd=ROOT)
     try:
         deadline = time.time() + 240
-        while not (tmp_path / "shear_cell.h5").exists() and time.time() < deadline and first.poll() is None:
+        # both files: the restart below must find the checkpoint (a race under load, before)
+        while not ((tmp_path / "shear_cell.h5").exists() and (tmp_path / "shear_cell.checkpoint.h5").exists()) \
+                and time.time() < deadline and first.poll() is None:
             time.sleep(0.2)
         rc, out, err = launch(1, ["shear_cell", "--set", "contact.mu=0.3", "--set", "time.t_end=0.01", "-o",
                                   str(tmp_path), "--overwrite"])
@@ -376,6 +378,33 @@ def test_warnings_are_printed_when_the_run_starts(tmp_path, capsys):
                  "domain.shear_rate=2.0", "-o", str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "warning: --set 'domain.shear_rate' is set but not used by this scene" in out
+
+
+def test_a_sigterm_after_the_run_has_ended_is_ignored():
+    """A scheduler's warning that races the run's own end (seen under Slurm: the TERM came
+    while the finished run was shutting down, exit 143, the chain stopped): once `done:` is
+    printed, SIGTERMs until the process exits leave it complete, exit 0."""
+    proc = subprocess.Popen([PY, "-m", "pdcdem", "run", "normal_impact", "--set", "scene.method=dem", "-o",
+                             str(Path(os.environ.get("TMPDIR", "/tmp")) / f"pdcdem-late-term-{os.getpid()}"),
+                             "--overwrite"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env(), cwd=ROOT)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        if line.startswith("done:"):
+            break
+    sent = 0
+    while proc.poll() is None:
+        try:
+            proc.send_signal(signal.SIGTERM)
+            sent += 1
+        except ProcessLookupError:
+            break
+        time.sleep(0.002)
+    out, err = proc.communicate(timeout=120)
+    assert any(x.startswith("done:") for x in lines), "".join(lines) + err
+    assert proc.returncode == 0, (sent, err[-2000:])
+    assert "stopped on request" not in out
 
 
 def test_a_second_ctrl_c_forces_the_end_but_a_doubled_one_does_not():
