@@ -62,6 +62,12 @@ chain_run() { # NAME SCENE [--set K=V]...
     trap - USR1
     ((rc == 0)) || die "run failed (exit $rc); the chain stops here"
     ((cut)) || { log "run complete"; return 0; }
+    # the warning can come as the run ends on its own: it then ignores the TERM, completes and
+    # says nothing of a stop; continuing from its final checkpoint would add a link with no steps
+    if ! grep -q 'stopped on request' "$stdout_file" 2>/dev/null; then
+        log "run complete (the time-limit warning came as it ended)"
+        return 0
+    fi
 
     shopt -s nullglob
     local ckpts=("$PDCDEM_OUT"/*.checkpoint.h5) now limit next
