@@ -497,8 +497,11 @@ def test_search_bound_keeps_every_overlapping_point_pair_in_order(measure):
         points = np.zeros((2, n_p, 2))
         place_surface_points(pos, angle, r, 2, points)
         d = float(np.hypot(*(pos[1] - pos[0])))
-        brute = [(i, j) for i in range(n_p) for j in range(n_p)
-                 if np.sum((points[0, i] - points[1, j]) ** 2) < reach * reach and overlap_of(points, pos, i, j, measure) > 0]
+        # every point of A against every point of B (the distances as arrays: the same two
+        # squares and one sum per pair as a scalar loop, without its Np^2 Python steps)
+        dist2 = ((points[0][:, None, :] - points[1][None, :, :]) ** 2).sum(axis=-1)
+        brute = [(int(i), int(j)) for i, j in zip(*np.nonzero(dist2 < reach * reach))
+                 if overlap_of(points, pos, int(i), int(j), measure) > 0]
         got = kernel_point_pairs(pos, r, angle, points, n_p, reach, measure)
         assert sorted(got) == sorted(brute), (seed, n_p, overlap / r.min())
         if brute:
