@@ -11,7 +11,7 @@ import numpy as np
 from numba import njit
 
 from ..contact.law import contact, damping_n, law_of, reduced_mass, sliding
-from .bundles import (ST_CONTACTS, ST_MAX_OVERLAP, ST_OVERFLOW, History, Lists, Rows, Sums, begin_step, log_contact,
+from .bundles import (ST_CONTACTS, ST_MAX_OVERLAP, ST_OVERFLOW, History, Lists, Rows, Sums, log_contact,
                       note_overlap, note_seam_work)
 from .history import append_slot, find_slot, note_dropped
 from .ledger import note_energy
@@ -37,41 +37,55 @@ def dem_forces(rows, lists, law, old, new, dt, sums):
     walls.dem_forces_walls."""
     rows, lists, law = Rows(*rows), Lists(*lists), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
-    begin_step(new, sums)
     dem_pair_forces(rows, lists, law, old, new, dt, sums)
 
 
-@njit(cache=True)
+@njit(inline="always")
 def dem_pair_forces(rows, lists, law, old, new, dt, sums):
-    """The DEM contact force and torque on each owned grain (written: the arrays need no
-    clearing first; the wall kernel adds to them); write its new history, and the energy of
-    its pair springs that ended.
+    """pair_forces on the bundles' arrays (it begins the step: bundles.begin_step)."""
+    pair_forces(rows.n_own, rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid, rows.vel_jump,
+                lists.owner, lists.index, lists.touching, lists.slot, lists.kept, lists.damping, law, old.count,
+                old.partner, old.point, old.xi, old.weight, new.count, new.partner, new.point, new.xi, new.weight,
+                sums.force, sums.torque, sums.contact_points, sums.wall_force, sums.wall_sum, sums.stats, sums.energy,
+                sums.contact_log, sums.contact_count, dt)
 
-    lists.owner[s] is the owned grain of list entry s (neighbours.entry_owners). Most listed
+
+# The kernels the step loop calls every step (pair_forces, walls.wall_forces) take the arrays
+# themselves, not bundles: numba counts a reference (an atomic increment and decrement) to
+# every array of every bundle a compiled call is given and to every array taken out of one,
+# which cost more than the forces at 357 grains. Their bundle entry points above pass the
+# arrays through.
+
+@njit(cache=True)
+def pair_forces(n_own, pos, vel, spin, radius, mass, gid, vel_jump, owner, index, touching, slot, kept, damping, law,
+                o_count, o_partner, o_point, o_xi, o_weight, n_count, n_partner, n_point, n_xi, n_weight, force,
+                torque, contact_points, wall_force, wall_sum, stats, energy, log_rows, log_count, dt):
+    """The DEM contact force and torque on each owned grain, after emptying the step's outputs
+    (bundles.begin_step: the wall kernel then adds to them); write its new history, and the
+    energy of its pair springs that ended.
+
+    owner[s] is the owned grain of list entry s (neighbours.entry_owners). Most listed
     pairs do not touch (~5% do in the dilute shear cell): a first flat pass over the entries
     keeps those that may, without the branch per grain of a loop over each grain's list,
     whose unpredictable exit is costly. The kept entries are in list order, so each grain's
     forces are summed in global-id order.
 
-    A contact's spring is recalled through lists.slot, the slot the entry's spring took in
+    A contact's spring is recalled through slot[s], the slot the entry's spring took in
     the spring lists this kernel wrote last step (which are `old` now), checked against its
     partner there: the plain scan of the grain's slots (history.recall) only for a contact
     new since last step, a slot not confirmed, or a grain marked SLOT_SCAN. A grain's list
     names each partner once (else SLOT_SCAN), so its old lists hold at most one spring per
-    partner, and the confirmed slot is the one the scan would find. lists.kept counts the
+    partner, and the confirmed slot is the one the scan would find. kept counts the
     springs each grain continued: when that is all its old springs, none ended, and the
     ledger's search for ended ones (history.note_dropped) is skipped for it."""
-    # every array taken out of its bundle here, once: taken out inside the loops, numba counts
-    # a reference to it per contact (a call each way)
-    pos, vel, spin, radius, mass, gid = rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid
-    vel_jump = rows.vel_jump
-    owner, index, touching, slot, kept = lists.owner, lists.index, lists.touching, lists.slot, lists.kept
-    damping = lists.damping
-    force, torque, stats, energy = sums.force, sums.torque, sums.stats, sums.energy
-    log_rows, log_count = sums.contact_log, sums.contact_count
-    o_count, o_partner, o_point, o_xi = old.count, old.partner, old.point, old.xi
-    n_count, n_partner, n_point, n_xi, n_weight = new.count, new.partner, new.point, new.xi, new.weight
-    n_own = rows.n_own
+    n_count[:] = 0  # bundles.begin_step, written out on the arrays
+    force[:] = 0.0
+    torque[:] = 0.0
+    contact_points[:] = 0
+    wall_force[:] = 0.0
+    wall_sum[:] = 0
+    stats[:] = 0.0
+    energy[:] = 0
     log = log_rows.shape[0] > 0  # the contact log is kept only at steps that record it
     n_touch = 0
     for s in range(len(index)):
@@ -83,8 +97,6 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
         # exact test below decides), and written "not beyond" so that a NaN pair is kept
         touching[n_touch] = s
         n_touch += not (ex * ex + ey * ey > 1.000001 * r_sum * r_sum)
-    force[:n_own] = 0.0
-    torque[:n_own] = 0.0
     kept[:n_own] = 0
     contacts = 0
     for c in range(n_touch):
@@ -148,5 +160,6 @@ def dem_pair_forces(rows, lists, law, old, new, dt, sums):
             note_overlap(stats, overlap, r_min, gid[a])
     stats[ST_CONTACTS] += contacts  # (a count: the same float as adding 1 per contact)
     for a in range(n_own):
-        if o_count[a] != kept[a]:
-            note_dropped(a, old, new, False, law, energy)
+        if o_count[a] != kept[a]:  # (the bundles made only here: springs end at few steps)
+            note_dropped(a, History(o_count, o_partner, o_point, o_xi, o_weight),
+                         History(n_count, n_partner, n_point, n_xi, n_weight), False, law, energy)

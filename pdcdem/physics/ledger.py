@@ -96,28 +96,34 @@ def read_back(acc, out):
 
 
 @njit(inline="always")
-def _add_normalised(step, run, row):
-    """run[row] += step[row], left normalised, for a normalised run[row]: the sum and its
-    carries from the lowest non-zero bin of step[row] up to where the carry dies out beyond
-    its highest. Below and beyond those the bins are those of the full add and _normalise
-    (zero added, no carry), so the bins are the same; a step's terms fill a few bins of 70."""
+def _add_normalised(step, run, rows):
+    """run[row] += step[row] for each row of `rows`, left normalised, for a normalised
+    run[row]: the sum and its carries from the lowest non-zero bin of step[row] up to where
+    the carry dies out beyond its highest. Below and beyond those the bins are those of the
+    full add and _normalise (zero added, no carry), so the bins are the same; a step's terms
+    fill a few bins of 70. (The rows in one call: an inlined call per row would count a
+    reference to each array at each.)"""
     n = step.shape[1]
-    lo = 0
-    while lo < n and step[row, lo] == 0:
-        lo += 1
-    if lo == n:
-        return
-    hi = n - 1
-    while step[row, hi] == 0:
-        hi -= 1
-    carry = np.int64(0)
-    for b in range(lo, n - 1):
-        if b > hi and carry == 0:
-            return
-        v = run[row, b] + carry + (step[row, b] if b <= hi else 0)
-        carry = v >> 32  # floor division, as _normalise
-        run[row, b] = v - (carry << 32)
-    run[row, n - 1] += carry + step[row, n - 1]
+    for row in rows:
+        lo = 0
+        while lo < n and step[row, lo] == 0:
+            lo += 1
+        if lo == n:
+            continue
+        hi = n - 1
+        while step[row, hi] == 0:
+            hi -= 1
+        carry = np.int64(0)
+        died = False
+        for b in range(lo, n - 1):
+            if b > hi and carry == 0:
+                died = True
+                break
+            v = run[row, b] + carry + (step[row, b] if b <= hi else 0)
+            carry = v >> 32  # floor division, as _normalise
+            run[row, b] = v - (carry << 32)
+        if not died:
+            run[row, n - 1] += carry + step[row, n - 1]
 
 
 @njit(cache=True)
@@ -127,8 +133,7 @@ def fold(step, run, seam):
     strip at that wall, so its power read back here has the same bits on any number of ranks;
     likewise each side of a Lees-Edwards seam). The run's rows are normalised after each add,
     so they hold any number of steps."""
-    for row in SUMMED:
-        _add_normalised(step, run, row)
+    _add_normalised(step, run, SUMMED)
     for row in (EN_WALL_POWER, EN_WALL_POWER_TOP):
         power = _value(step, row)
         if power != 0.0:
@@ -137,7 +142,7 @@ def fold(step, run, seam):
     if not seam:
         return
     for row in SEAM:  # each side's folds are on the one strip there
-        _add_normalised(step, run, row)
+        _add_normalised(step, run, (row,))
         energy = _value(step, row)
         if energy != 0.0:
             exact_add(run, EN_SEAM_IN, abs(energy))

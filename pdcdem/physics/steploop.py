@@ -8,7 +8,8 @@ predicted for this drift, exactly, and the top wall's move since the build; in a
 cell the schedule's test in sheared coordinates on the drifted positions, with the barostat's
 margins), the halo refresh of a rank that is its own neighbour (the Lees-Edwards images
 through the seam, in the barostat's current box, and the periodic x images), the scene's
-force kernel (the same entry points as forces.py, with the same bundles), the body force, the
+force kernels (DEM: forces.py's bundles' arrays into dem.pair_forces and walls.wall_forces,
+which its entry points call; DCDEM: forces.py's entry points and bundles), the body force, the
 walls' own update (Boundary.after_forces on one rank: the rough walls' sums, the walls' total
 force, the top wall's kick; physics/wall_motion.py) or the barostat's (its stress from the
 step's contact log, the rescale's work, the height's rate; physics/barostat.py), the
@@ -35,8 +36,9 @@ from collections import namedtuple
 import numpy as np
 from numba import njit
 
-from .bundles import Sums
-from .dem import dem_forces
+from ..contact.law import law_of
+from .bundles import History, Lists, Rows, Sums
+from .dem import pair_forces
 from .guard import guard_pass
 from .integrate import kick_correct, kick_drift, predict
 from .ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, body_force, fold, kinetic_energy, read_back
@@ -91,18 +93,13 @@ TRACE_WIDTH = 12
 LOG_OVERFLOW = 2
 
 
-@njit(inline="always")
-def rebuild_due(plan, motion, wall, baro, moved, s):
-    """NeighbourSchedule.rebuild_due for step s, after its drift: from the displacement the
-    last guard predicted (and the top wall's move since the build), or in a Lees-Edwards cell
-    its _sheared_due."""
-    if plan.ring:
-        return sheared_due(plan, motion, baro, s)
-    if wall.active:
-        moved = max(moved, wall.state[MOVED])
-    seam = 0.0  # (the step path's seam term: 0 without the ring)
-    return 2.0 * moved + seam > plan.skin
-
+# Reference counts: numba counts a reference (an atomic increment and decrement; at 357 grains
+# ~600 of each a step before this was written so, a quarter of the time) to each array a
+# variable holds whenever the variable is set, an inlined helper's argument included, and to
+# each array a compiled call is given (also in a bundle), unless the two fall in one block of
+# straight code, where they cancel. So the loop takes each array out of its bundle where it
+# uses it, the helpers it runs every step are either written out in it or straight code, and
+# the kernels take arrays; a bundle goes whole only into the branches a scene rarely takes.
 
 @njit(inline="always")
 def sheared_due(plan, motion, baro, s):
@@ -134,157 +131,82 @@ def seam_growth(baro, t):
 
 
 @njit(inline="always")
-def refresh(images, plan, baro, t):
-    """strips.refresh_halo on a rank that is its own neighbour, with the same kernels
-    (parallel/rows.py): the copies through the Lees-Edwards seam at dX(t) (its _seam_move:
-    direction -1 is the image one cell up; under a barostat in the current box), then the
-    periodic x images."""
+def seam_copies(images, plan, baro, t):
+    """strips.refresh_halo's copies through the Lees-Edwards seam on a rank that is its own
+    neighbour, with the same kernels (parallel/rows.py), at dX(t) (its _seam_move: direction -1
+    is the image one cell up; under a barostat in the current box). The periodic x images
+    follow (copy_images, in the loop)."""
     pos, vel, angle, spin = images.pos, images.vel, images.angle, images.spin
-    if plan.ring:
-        length_y, le_velocity = plan.length_y, plan.le_velocity
-        if baro.active:
-            shift = plan.shift_build + seam_growth(baro, t)
-            length_y = baro.state[LENGTH_Y]
-            le_velocity = baro.const[SHEAR_RATE] * length_y
-        else:
-            shift = plan.shift_build + plan.le_velocity * (t - plan.t_build)
-        for direction, sel, wrap, buf in ((-1, images.down_sel, images.down_wrap, images.down_buf),
-                                          (1, images.up_sel, images.up_wrap, images.up_buf)):
-            s = -float(direction)
-            pack_state(sel, wrap, pos, vel, angle, spin, buf, s * shift, s * length_y, s * le_velocity, True)
-        unpack_state(images.down_buf, images.down_row, pos, vel, angle, spin)
-        unpack_state(images.up_buf, images.up_row, pos, vel, angle, spin)
-    copy_images(images.image_src, images.image_shift, images.image_row, pos, vel, angle, spin)
-
-
-@njit(inline="always")
-def pick(k, a, b):
-    """(this step's old, new) of two buffers that swap roles every step: (a, b) at even k."""
-    if k % 2 == 0:
-        return a, b
-    return b, a
-
-
-@njit(inline="always")
-def drift(plan, motion, images, wall, baro, force, torque, moved, s):
-    """The integrator's first half (predict, or semi-implicit Euler's kick and drift) with the
-    forces of the last step, the pressure wall's drift (Boundary.drift), the rebuild test,
-    then the halo refresh at t = s dt (after the list build, in Python, if one is due).
-    Returns whether the build is due."""
-    m = motion
-    if plan.verlet:
-        predict(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
-    else:
-        kick_drift(m.n_own, m.pos, m.angle, m.vel, m.spin, force, torque, m.h_m, m.h_j, plan.dt)
-    if wall.pressure:
-        top_wall_drift(wall.state, wall.const, wall.lines, m.pos, wall.top_rows)
+    length_y, le_velocity = plan.length_y, plan.le_velocity
     if baro.active:
-        barostat_drift(baro.state, baro.const, m.pos, m.n_own, s * plan.dt)
-    build = rebuild_due(plan, motion, wall, baro, moved, s)
-    if not build:
-        refresh(images, plan, baro, s * plan.dt)
-    return build
+        shift = plan.shift_build + seam_growth(baro, t)
+        length_y = baro.state[LENGTH_Y]
+        le_velocity = baro.const[SHEAR_RATE] * length_y
+    else:
+        shift = plan.shift_build + plan.le_velocity * (t - plan.t_build)
+    for direction, sel, wrap, buf in ((-1, images.down_sel, images.down_wrap, images.down_buf),
+                                      (1, images.up_sel, images.up_wrap, images.up_buf)):
+        s = -float(direction)
+        pack_state(sel, wrap, pos, vel, angle, spin, buf, s * shift, s * length_y, s * le_velocity, True)
+    unpack_state(images.down_buf, images.down_row, pos, vel, angle, spin)
+    unpack_state(images.up_buf, images.up_row, pos, vel, angle, spin)
 
 
 @njit(inline="always")
-def take_seam(plan, books, out, k):
+def take_seam(seam_energy, energy):
     """At the resumed step: the kinetic energy the seam gave the grains folded at its build
     (strips.take_seam_energy), into the step's terms after the kernel's."""
-    if plan.resume and k == 0 and plan.ring:
-        for row in (EN_SEAM_FOLD, EN_SEAM_FOLD_TOP):
-            for b in range(out.energy.shape[1]):
-                out.energy[row, b] += books.seam_energy[row, b]
-                books.seam_energy[row, b] = 0
+    for row in (EN_SEAM_FOLD, EN_SEAM_FOLD_TOP):
+        for b in range(energy.shape[1]):
+            energy[row, b] += seam_energy[row, b]
+            seam_energy[row, b] = 0
 
 
 @njit(inline="always")
-def sums_of(force, torque, out):
-    return Sums(force, torque, out.contact_points, out.point_force, out.point_alpha, out.wall_force, out.wall_sum,
-                out.stats, out.energy, out.contact_log, out.contact_count)
-
-
-@njit(inline="always")
-def begin_forces(out):
-    """Per-point forces are summed into (impact diagnostics): empty them, as forces.py's new
-    buffers are at each step."""
-    if out.point_force.shape[0] > 0:
-        out.point_force[:] = 0.0
-        out.point_alpha[:] = 0.0
-    if out.contact_log.shape[0] > 0:  # (forces.py gives a new count with each step's log)
-        out.contact_count[0] = 0
-
-
-@njit(inline="always")
-def walls_after_forces(wall, motion, out, force, built):
-    """Boundary.after_forces on one rank: at a build step the top wall's move is counted
-    from here, the wall grains' forces and power into the walls' sums, the walls' total
-    force, then the top wall's velocity."""
-    if built:
-        wall.state[Y_BUILD] = wall.state[Y]
-        wall.state[MOVED] = 0.0
-    if wall.rough:
-        rough_sums(wall.rough_rows, wall.rough_wall, force, motion.vel, out.wall_sum, out.energy)
-    wall_totals(out.wall_sum, wall.force)
-    if wall.pressure:
-        top_wall_kick(wall.state, wall.const, wall.force[TOP, 1], wall.lines, motion.vel, wall.top_rows)
-
-
-@njit(inline="always")
-def finish(plan, motion, wall, baro, out, force, torque, force_old, torque_old, buf, built):
-    """After the kernel: the body force, the walls' own operation or the barostat's, then the
-    correcting kick with the guard's sums (or the guard's pass). Returns (alarm, predicted
-    displacement^2); alarm LOG_OVERFLOW (and nothing after the kernel) if the barostat's
-    contact log overflowed."""
+def barostat_after_forces(baro, out, motion):
+    """Barostat.after_forces on one rank: its stress from the step's contact log, its kick.
+    Returns LOG_OVERFLOW (and does nothing) if the contact log overflowed, else 0."""
     m = motion
-    if plan.gravity:
-        body_force(m.n_own, m.vel, m.mass, plan.g_x, plan.g_y, force, out.energy)
-    if wall.active:
-        walls_after_forces(wall, motion, out, force, built)
-    if baro.active:  # Barostat.after_forces on one rank
-        count = out.contact_count[0]
-        if count > out.contact_log.shape[0]:
-            return LOG_OVERFLOW, 0.0
-        c_before = stress_of_log(baro.state, baro.const, out.contact_log, count, m.n_own, m.pos, m.vel, m.mass)
-        barostat_kick(baro.state, baro.const, c_before, out.energy, True)
-    if plan.verlet:
-        return kick_correct(m.n_own, m.vel, m.spin, force, torque, force_old, torque_old, m.h_m, m.h_j, m.pos,
-                            m.pos_ref, plan.dt, out.stats, plan.stop, plan.limit, plan.warned, buf)
-    return guard_pass(m.n_own, m.pos, m.vel, m.spin, force, torque, m.h_m, m.pos_ref, plan.dt, out.stats, plan.stop,
-                      plan.limit, plan.warned, buf)
+    count = out.contact_count[0]
+    if count > out.contact_log.shape[0]:
+        return LOG_OVERFLOW
+    c_before = stress_of_log(baro.state, baro.const, out.contact_log, count, m.n_own, m.pos, m.vel, m.mass)
+    barostat_kick(baro.state, baro.const, c_before, out.energy, True)
+    return 0
 
 
 @njit(inline="always")
-def book(books, out, motion, trace, force, torque, k, s, rows):
-    """The recorders' share of step s (the k-th of the call) that runs every step: the
-    ledger's fold, its row sums at the steps its rows trigger names (EnergyLedger._reduced on
-    one rank), and the impact trace. Returns the count of rows taken."""
-    fold(out.energy, books.run, books.seam)
-    if s >= books.next_row[0]:
-        m = motion
-        now = out.energy.copy()
-        kinetic_energy(m.n_own, m.vel, m.spin, m.mass, m.inertia, now)
-        read_back(now, books.row_now[rows])
-        read_back(books.run.copy(), books.row_run[rows])
-        books.row_step[rows] = s
-        rows += 1
-        # Periodic(stride) | FromStep(first_every): the first of their steps after s
-        books.next_row[0] = min((s // books.stride + 1) * books.stride, max(s + 1, books.first_every))
-    if trace.shape[0] > 0:
-        m = motion
-        for a in range(m.n_own):
-            trace[k, a, 0] = m.gid[a]
-            trace[k, a, 1] = m.pos[a, 0]
-            trace[k, a, 2] = m.pos[a, 1]
-            trace[k, a, 3] = m.vel[a, 0]
-            trace[k, a, 4] = m.vel[a, 1]
-            trace[k, a, 5] = m.spin[a]
-            trace[k, a, 6] = force[a, 0]
-            trace[k, a, 7] = force[a, 1]
-            trace[k, a, 8] = torque[a]
-            trace[k, a, 9] = out.contact_points[a]
-            trace[k, a, 10] = m.radius[a]
-            trace[k, a, 11] = m.mass[a]
-    return rows
+def take_row(books, energy, motion, s, rows):
+    """The ledger's row sums at step s, a step its rows trigger names (EnergyLedger._reduced on
+    one rank), and its next such step. Returns the count of rows taken."""
+    m = motion
+    now = energy.copy()
+    kinetic_energy(m.n_own, m.vel, m.spin, m.mass, m.inertia, now)
+    read_back(now, books.row_now[rows])
+    read_back(books.run.copy(), books.row_run[rows])
+    books.row_step[rows] = s
+    # Periodic(stride) | FromStep(first_every): the first of their steps after s
+    books.next_row[0] = min((s // books.stride + 1) * books.stride, max(s + 1, books.first_every))
+    return rows + 1
+
+
+@njit(inline="always")
+def write_trace(trace, k, motion, force, torque, contact_points):
+    """The impact trace of the k-th step of the call."""
+    m = motion
+    for a in range(m.n_own):
+        trace[k, a, 0] = m.gid[a]
+        trace[k, a, 1] = m.pos[a, 0]
+        trace[k, a, 2] = m.pos[a, 1]
+        trace[k, a, 3] = m.vel[a, 0]
+        trace[k, a, 4] = m.vel[a, 1]
+        trace[k, a, 5] = m.spin[a]
+        trace[k, a, 6] = force[a, 0]
+        trace[k, a, 7] = force[a, 1]
+        trace[k, a, 8] = torque[a]
+        trace[k, a, 9] = contact_points[a]
+        trace[k, a, 10] = m.radius[a]
+        trace[k, a, 11] = m.mass[a]
 
 
 @njit(inline="always")
@@ -343,7 +265,7 @@ def no_build(build, motion, images, args, s):
     return motion, images, args, no_made()
 
 
-# ---- the step body and its entry points. The body is one function, inlined into each entry
+# ---- the steps and their entry points. The steps are one function, inlined into each entry
 # point with the scene's force call as a compile-time argument (a global kernel passed inside
 # compiled code, so numba types it as that one function). Each entry point is cached and
 # names only its own kernel: dem_steps here, dem_walls_steps in steploop_walls.py, dcdem_steps
@@ -362,38 +284,142 @@ def steps(force_call, build_call, n, moved, plan, motion, images, wall, forces, 
           args):
     plan, motion, images, out, books = Plan(*plan), Motion(*motion), Images(*images), Outputs(*out), Books(*books)
     wall, baro, build = Wall(*wall[0]), Baro(*wall[1]), Build(*build)
-    done, alarm, taken, builds = 0, 0, 0, 0
+    builds = 0
     made = no_made()
-    for k in range(n):
+    # the steps between two builds in one inner loop (run_steps), which sets no variable that
+    # holds arrays: a loop's own such variables (the bundles a build remakes) would count
+    # references to all their arrays at every step
+    k, taken, built = 0, 0, plan.resume  # (resume: the first step's lists were built in Python)
+    while True:
+        k, moved, alarm, taken, due = run_steps(force_call, k, n, built, moved, plan, motion, images, wall, baro,
+                                                forces, hists, out, buf, books, trace, taken, args)
         s = plan.step0 + k + 1
-        (f_old, t_old), (f_new, t_new) = pick(k, forces[0], forces[1]) if plan.verlet else (forces[0], forces[0])
-        old, new = pick(k, hists[0], hists[1])
-        built = plan.resume and k == 0  # (resume: this step's lists were built in Python)
-        if k > 0 or not plan.resume:
-            if drift(plan, motion, images, wall, baro, f_old, t_old, moved, s):
-                if not build.active or s >= build.sort_at:
-                    return done, moved, alarm, taken, True, builds, made
-                motion, images, args, made = build_call(build, motion, images, args, s)
-                build.steps[builds] = s
-                builds += 1
-                built = True
-                refresh(images, plan, baro, s * plan.dt)
-        begin_forces(out)
-        force_call(args, old, new, plan.dt, sums_of(f_new, t_new, out))
-        take_seam(plan, books, out, k)
-        alarm, moved2 = finish(plan, motion, wall, baro, out, f_new, t_new, f_old, t_old, buf, built)
+        if not due or not build.active or s >= build.sort_at:
+            return k, moved, alarm, taken, due, builds, made
+        motion, images, args, made = build_call(build, motion, images, args, s)
+        build.steps[builds] = s
+        builds += 1
+        built = True
+
+
+@njit(inline="always")
+def run_steps(force_call, k0, n, built_first, moved, plan, motion, images, wall, baro, forces, hists, out, buf, books,
+              trace, taken, args):
+    """Steps k0.. of the call, up to the n-th, as long as no list build is due; built_first:
+    step k0 was drifted and its lists built (its forces next). Returns (steps done, the
+    predicted displacement, alarm, rows taken, whether the next step is drifted and its build
+    due)."""
+    done, alarm = k0, 0
+    for k in range(k0, n):
+        s = plan.step0 + k + 1
+        # this step's old and new buffers of the pairs that swap roles every step, taken out
+        # where they are used (a variable holding one would count references at every step)
+        h_old = k % 2
+        f_old = h_old if plan.verlet else 0
+        f_new = 1 - f_old if plan.verlet else 0
+        built = built_first and k == k0
+        if not built:
+            # the integrator's first half with the forces of the last step (predict, or
+            # semi-implicit Euler's kick and drift), the pressure wall's drift
+            # (Boundary.drift) or the barostat's, the rebuild test, then the halo refresh at
+            # t = s dt (after the list build if one is due)
+            if plan.verlet:
+                predict(motion.n_own, motion.pos, motion.angle, motion.vel, motion.spin, forces[f_old][0],
+                        forces[f_old][1], motion.h_m, motion.h_j, plan.dt)
+            else:
+                kick_drift(motion.n_own, motion.pos, motion.angle, motion.vel, motion.spin, forces[f_old][0],
+                           forces[f_old][1], motion.h_m, motion.h_j, plan.dt)
+            if wall.pressure:
+                top_wall_drift(wall.state, wall.const, wall.lines, motion.pos, wall.top_rows)
+            if baro.active:
+                barostat_drift(baro.state, baro.const, motion.pos, motion.n_own, s * plan.dt)
+            if plan.ring:
+                due = sheared_due(plan, motion, baro, s)
+            else:  # NeighbourSchedule.rebuild_due: the last guard's prediction, the top wall's move
+                moved_since = max(moved, wall.state[MOVED]) if wall.active else moved
+                seam = 0.0  # (the step path's seam term: 0 without the ring)
+                due = 2.0 * moved_since + seam > plan.skin
+            if due:
+                return done, moved, 0, taken, True
+        if not (plan.resume and k == 0):  # (resume: Python made this step's refresh too)
+            if plan.ring:
+                seam_copies(images, plan, baro, s * plan.dt)
+            copy_images(images.image_src, images.image_shift, images.image_row, images.pos, images.vel, images.angle,
+                        images.spin)
+        # per-point forces are summed into (impact diagnostics): empty them, as forces.py's new
+        # buffers are at each step; forces.py gives a new count with each step's log
+        if out.point_force.shape[0] > 0:
+            out.point_force[:] = 0.0
+            out.point_alpha[:] = 0.0
+        if out.contact_log.shape[0] > 0:
+            out.contact_count[0] = 0
+        force_call(args, hists[h_old], hists[1 - h_old], plan.dt, forces[f_new][0], forces[f_new][1], out)
+        if plan.resume and k == 0 and plan.ring:
+            take_seam(books.seam_energy, out.energy)
+        # after the kernel: the body force, the walls' own operation or the barostat's, then
+        # the correcting kick with the guard's sums (or the guard's pass); nothing after an
+        # overflow of the barostat's contact log
+        if plan.gravity:
+            body_force(motion.n_own, motion.vel, motion.mass, plan.g_x, plan.g_y, forces[f_new][0], out.energy)
+        if wall.active:  # Boundary.after_forces on one rank
+            if built:  # the top wall's move is counted from here
+                wall.state[Y_BUILD] = wall.state[Y]
+                wall.state[MOVED] = 0.0
+            if wall.rough:  # the wall grains' forces and power into the walls' sums
+                rough_sums(wall.rough_rows, wall.rough_wall, forces[f_new][0], motion.vel, out.wall_sum, out.energy)
+            wall_totals(out.wall_sum, wall.force)  # (wall.force: Boundary.force)
+            if wall.pressure:  # the top wall's velocity
+                top_wall_kick(wall.state, wall.const, wall.force[TOP, 1], wall.lines, motion.vel, wall.top_rows)
+        alarm = 0
+        if baro.active:
+            alarm = barostat_after_forces(baro, out, motion)
+        if alarm:
+            moved2 = 0.0
+        elif plan.verlet:
+            alarm, moved2 = kick_correct(motion.n_own, motion.vel, motion.spin, forces[f_new][0], forces[f_new][1],
+                                         forces[f_old][0], forces[f_old][1], motion.h_m, motion.h_j, motion.pos,
+                                         motion.pos_ref, plan.dt, out.stats, plan.stop, plan.limit, plan.warned, buf)
+        else:
+            alarm, moved2 = guard_pass(motion.n_own, motion.pos, motion.vel, motion.spin, forces[f_new][0],
+                                       forces[f_new][1], motion.h_m, motion.pos_ref, plan.dt, out.stats, plan.stop,
+                                       plan.limit, plan.warned, buf)
         moved = math.sqrt(moved2)
         done = k + 1
         if alarm:
             break
-        taken = book(books, out, motion, trace, f_new, t_new, k, s, taken)
-    return done, moved, alarm, taken, False, builds, made
+        # the recorders' share of the step that runs every step: the ledger's fold, its row
+        # sums at the steps its rows trigger names, and the impact trace
+        fold(out.energy, books.run, books.seam)
+        if s >= books.next_row[0]:
+            taken = take_row(books, out.energy, motion, s, taken)
+        if trace.shape[0] > 0:
+            write_trace(trace, k, motion, forces[f_new][0], forces[f_new][1], out.contact_points)
+    return done, moved, alarm, taken, False
 
 
 @njit(inline="always")
-def dem_call(args, old, new, dt, sums):
-    rows, lists, law = args
-    dem_forces(rows, lists, law, old, new, dt, sums)
+def sums_of(force, torque, out):
+    """The Sums bundle of a step (the DCDEM kernels')."""
+    return Sums(force, torque, out.contact_points, out.point_force, out.point_alpha, out.wall_force, out.wall_sum,
+                out.stats, out.energy, out.contact_log, out.contact_count)
+
+
+@njit(inline="always")
+def pair_call(rows, lists, law, old, new, dt, force, torque, out):
+    """dem.dem_pair_forces on the loop's arrays: the kernel is given arrays, not bundles (each
+    array of a bundle given to a compiled call costs it a reference counted each way)."""
+    pair_forces(rows.n_own, rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid, rows.vel_jump,
+                lists.owner, lists.index, lists.touching, lists.slot, lists.kept, lists.damping, law, old.count,
+                old.partner, old.point, old.xi, old.weight, new.count, new.partner, new.point, new.xi, new.weight, force,
+                torque, out.contact_points, out.wall_force, out.wall_sum, out.stats, out.energy, out.contact_log,
+                out.contact_count, dt)
+
+
+@njit(inline="always")
+def dem_call(args, old, new, dt, force, torque, out):
+    """dem.dem_forces: the loop's force call (straight code: the references of its bundles
+    inlined here cancel in one block)."""
+    pair_call(Rows(*args[0]), Lists(*args[1]), law_of(args[2]), History(*old), History(*new), dt, force, torque, out)
 
 
 @njit(cache=True)

@@ -4,14 +4,26 @@ from numba import njit
 
 import numpy as np
 
-from .steploop import build_lists, steps
-from .walls import dem_forces_walls, wall_candidates
+from ..contact.law import law_of
+from .bundles import History, Lists, Rows, Walls
+from .steploop import build_lists, pair_call, steps
+from .walls import wall_candidates, wall_forces
 
 
 @njit(inline="always")
-def dem_walls_call(args, old, new, dt, sums):
-    rows, lists, walls, law = args
-    dem_forces_walls(rows, lists, walls, law, old, new, dt, sums)
+def dem_walls_call(args, old, new, dt, force, torque, out):
+    """walls.dem_forces_walls: the loop's force call on arrays, as steploop.dem_call."""
+    walls_call(Rows(*args[0]), Lists(*args[1]), Walls(*args[2]), law_of(args[3]), History(*old), History(*new), dt,
+               force, torque, out)
+
+
+@njit(inline="always")
+def walls_call(rows, lists, walls, law, old, new, dt, force, torque, out):
+    pair_call(rows, lists, law, old, new, dt, force, torque, out)
+    wall_forces(rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid, walls.lines, walls.near, law,
+                old.count, old.partner, old.point, old.xi, old.weight, new.count, new.partner, new.point, new.xi,
+                new.weight, force, torque, out.wall_force, out.wall_sum, out.stats, out.energy, out.contact_log,
+                out.contact_count, dt)
 
 
 @njit(inline="always")

@@ -13,12 +13,12 @@ import math
 import numpy as np
 from numba import njit
 
-from ..contact.law import contact, damping_n, law_of, sliding
-from .bundles import (ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, begin_step, log_contact,
+from ..contact.law import contact, damping_n, law_of, sliding, tangential_energy
+from .bundles import (ST_CONTACTS, ST_OVERFLOW, ST_POINTS, History, Lists, Rows, Sums, Walls, log_contact,
                       log_normalise, note_overlap, point_velocity)
 from .dem import dem_pair_forces
-from .history import note_dropped, recall, share_out, store
-from .ledger import EN_WALL_POWER, exact_add, note_energy
+from .history import append_slot, find_slot, recall, share_out, store
+from .ledger import EN_SPRINGS_DROPPED, EN_WALL_POWER, exact_add, note_energy
 from .surface import arc_range, place_grain
 
 
@@ -54,21 +54,31 @@ def dem_forces_walls(rows, lists, walls, law, old, new, dt, sums):
     """dem.dem_forces, then the wall forces of the grains near a wall."""
     rows, lists, walls, law = Rows(*rows), Lists(*lists), Walls(*walls), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
-    begin_step(new, sums)
     dem_pair_forces(rows, lists, law, old, new, dt, sums)
     dem_wall_forces(rows, walls, law, old, new, dt, sums)
 
 
-@njit(cache=True)
+@njit(inline="always")
 def dem_wall_forces(rows, walls, law, old, new, dt, sums):
-    """Add wall contact forces on the owned grains walls.near (ascending). The energy of
-    their wall springs that ended goes to the ledger here: a grain with a wall spring last
-    step is within reach of the wall, so among `near`."""
-    pos, vel, spin, radius, mass, gid = rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid
-    lines = walls.lines
-    force, torque, wall_force, stats, energy = sums.force, sums.torque, sums.wall_force, sums.stats, sums.energy
-    log = sums.contact_log.shape[0] > 0
-    for a in walls.near:
+    """wall_forces on the bundles' arrays."""
+    wall_forces(rows.pos, rows.vel, rows.spin, rows.radius, rows.mass, rows.gid, walls.lines, walls.near, law,
+                old.count, old.partner, old.point, old.xi, old.weight, new.count, new.partner, new.point, new.xi,
+                new.weight, sums.force, sums.torque, sums.wall_force, sums.wall_sum, sums.stats, sums.energy,
+                sums.contact_log, sums.contact_count, dt)
+
+
+@njit(cache=True)
+def wall_forces(pos, vel, spin, radius, mass, gid, lines, near, law, o_count, o_partner, o_point, o_xi, o_weight,
+                n_count, n_partner, n_point, n_xi, n_weight, force, torque, wall_force, wall_sum, stats, energy,
+                log_rows, log_count, dt):
+    """Add wall contact forces on the owned grains `near` (ascending). The energy of their
+    wall springs that ended goes to the ledger here: a grain with a wall spring last step is
+    within reach of the wall, so among `near`. On the arrays, not the bundles, as
+    dem.pair_forces (the step loop calls it every step); the history's recall, store and
+    note_dropped (walls) are written out on them for the same reason: an inlined helper given
+    a bundle counts a reference to each of its arrays at each grain."""
+    log = log_rows.shape[0] > 0
+    for a in near:
         for w in range(lines.shape[0]):
             y_w, side, u_w, v_w = lines[w, 0], lines[w, 1], lines[w, 2], lines[w, 3]
             lever = (pos[a, 1] - y_w) * side  # centre-to-wall distance
@@ -85,24 +95,31 @@ def dem_wall_forces(rows, walls, law, old, new, dt, sums):
             vt = rvx * tx
             c_n = damping_n(law, mass[a])
             partner = -1 - w
-            xi_old = recall(old, a, partner, -1)
+            k = find_slot(o_count, o_partner, o_point, a, partner, -1)  # history.recall
+            xi_old = o_xi[a, k] if k >= 0 else 0.0
             fn, ft, xi, u, p, stick, slip = contact(law, c_n, overlap, vn, xi_old, vt, dt)
-            if not store(new, a, partner, -1, xi, 1.0):
+            if append_slot(n_count, n_partner, n_point, n_xi, n_weight, a, partner, -1, xi, 1.0) < 0:
                 stats[ST_OVERFLOW] += 1
             note_energy(energy, 1.0, u, p, stick, slip)
             fx, fy = ft * tx, -fn * ny
             if log:
-                log_contact(sums.contact_log, sums.contact_count, gid[a], partner, 0.0, lever * ny, 0.0, ny, fn, ft,
+                log_contact(log_rows, log_count, gid[a], partner, 0.0, lever * ny, 0.0, ny, fn, ft,
                             1.0, sliding(law, c_n, fn, xi_old + vt * dt, vt), -1)
             force[a, 0] += fx
             force[a, 1] += fy
             torque[a] += lever * ft
             wall_force[w, 0] -= fx
             wall_force[w, 1] -= fy
-            note_wall(sums.wall_sum, energy, w, fx, fy, u_w, v_w)
+            note_wall(wall_sum, energy, w, fx, fy, u_w, v_w)
             stats[ST_CONTACTS] += 1
             note_overlap(stats, overlap, radius[a], gid[a])
-        note_dropped(a, old, new, True, law, energy)
+        # history.note_dropped(a, old, new, True, law, energy)
+        for s in range(o_count[a]):
+            partner, point = o_partner[a, s], o_point[a, s]
+            if partner >= 0:
+                continue
+            if find_slot(n_count, n_partner, n_point, a, partner, point) < 0:  # not history.holds
+                exact_add(energy, EN_SPRINGS_DROPPED, 1.0 * o_weight[a, s] * tangential_energy(law, o_xi[a, s]))
 
 
 @njit(cache=True)
