@@ -319,6 +319,10 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     buf_al = np.empty(n_p)
     buf_vn = np.empty(n_p)
     buf_vt = np.empty(n_p)
+    # B's chord normals in the current pair: normal_b[j] holds point j's when normal_pair[j]
+    # is the pair's index c (the same formula, so the same bits, as computing it again)
+    normal_b = np.empty((n_p, 2))
+    normal_pair = np.full(n_p, -1, np.int64)
     # each grain's turn R (cos, sin)(angle), computed at its first arc of the step (turned[g])
     turn = np.empty((len(radius), 2))
     turned = np.zeros(len(radius), np.uint8)
@@ -431,7 +435,10 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             for p in range(n_j):
                 j = buf_j[p]
                 rjx, rjy = points[b, j, 0], points[b, j, 1]
-                njx, njy = chord_normal(points, b, j, xb, yb)
+                if normal_pair[j] != c:  # B's point j is the partner of several points of A
+                    normal_b[j, 0], normal_b[j, 1] = chord_normal(points, b, j, xb, yb)
+                    normal_pair[j] = c
+                njx, njy = normal_b[j, 0], normal_b[j, 1]
                 dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
                 if dx <= 0.0:
                     continue
