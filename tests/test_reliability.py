@@ -380,14 +380,13 @@ def test_warnings_are_printed_when_the_run_starts(tmp_path, capsys):
     assert "warning: --set 'domain.shear_rate' is set but not used by this scene" in out
 
 
-def test_a_sigterm_after_the_run_has_ended_is_ignored():
+def test_a_sigterm_after_the_run_has_ended_is_ignored(tmp_path):
     """A scheduler's warning that races the run's own end (seen under Slurm: the TERM came
     while the finished run was shutting down, exit 143, the chain stopped): once `done:` is
     printed, SIGTERMs until the process exits leave it complete, exit 0."""
     proc = subprocess.Popen([PY, "-m", "pdcdem", "run", "normal_impact", "--set", "scene.method=dem", "-o",
-                             str(Path(os.environ.get("TMPDIR", "/tmp")) / f"pdcdem-late-term-{os.getpid()}"),
-                             "--overwrite"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=env(), cwd=ROOT)
+                             str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
+                            cwd=ROOT)
     lines = []
     for line in proc.stdout:
         lines.append(line)
