@@ -241,3 +241,59 @@ def test_halo_refresh_sends_one_message_per_peer():
     assert all(np.shares_memory(buf, send) for *_, buf in plan.sends)
     assert all(np.shares_memory(buf, recv) for *_, buf in plan.recvs)
     assert len(send) == sum(len(sel) for _, _, _, sel, _, _ in plan.sends)
+
+
+class CountingComm:
+    """A communicator that counts the collectives called through it (mpi4py's Comm is a C
+    type: its methods cannot be patched, so the strips get this in its place)."""
+    COLLECTIVES = ("Allreduce", "Allgather", "allreduce", "allgather", "Bcast", "bcast", "Barrier", "Alltoall",
+                   "Alltoallv", "alltoall")
+
+    def __init__(self, comm):
+        self.comm, self.collectives = comm, 0
+
+    def __getattr__(self, name):
+        f = getattr(self.comm, name)
+        if name not in self.COLLECTIVES:
+            return f
+
+        def counted(*args, **kwargs):
+            self.collectives += 1
+            return f(*args, **kwargs)
+        return counted
+
+
+@pytest.mark.mpi(min_size=2)
+def test_fixed_walls_total_force_rides_in_the_guards_collective():
+    """Fixed walls on several ranks: the walls' exact total force is reduced in the guard's
+    collective at the step's end, not in a collective of its own after the forces (one
+    synchronisation of the ranks fewer a step), with the same bits as on 1 rank."""
+    s = scene("shear_cell", "dem", parallel__balance_every=0, domain__wall_roughness_radius=0.01)  # rough, fixed
+    sim = Simulation(s, WORLD)
+    assert not sim.boundary.pressure and sim.boundary.reduced_by_guard
+    ref = Simulation(s, MPI.COMM_SELF) if WORLD.rank == 0 else None
+    sim.run(100)
+    counting = CountingComm(sim.strips.comm)
+    sim.strips.comm = counting
+    after_forces, in_walls = sim.boundary.after_forces, []
+
+    def counted_after_forces():
+        before = counting.collectives
+        after_forces()
+        in_walls.append(counting.collectives - before)
+    sim.boundary.after_forces = counted_after_forces
+    forces = []
+    for _ in range(300):
+        sim.run(1)
+        forces.append(sim.boundary.force.copy())
+    sim.strips.comm = counting.comm
+    assert len(in_walls) == 300 and sum(in_walls) == 0, in_walls[:5]
+    differ = None
+    if ref is not None:
+        ref.run(100)
+        want = []
+        for _ in range(300):
+            ref.run(1)
+            want.append(ref.boundary.force.copy())
+        differ = not np.array_equal(np.array(forces), np.array(want)) or not np.any(np.array(want))
+    assert not WORLD.bcast(differ), "the walls' total force differs from 1 rank's (or is zero throughout)"

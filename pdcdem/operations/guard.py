@@ -50,7 +50,12 @@ class Guard:
         if sim.strips.size > 1:
             if sheared is not None:  # a ring's rebuild test reads the sheared one, not the plain one
                 buf[STATS_SIZE + GF_MOVED] = sheared
-            buf = sim.strips.guard_reduction(buf, STATS_SIZE)
+            walls = sim.boundary if getattr(sim.boundary, "reduced_by_guard", False) else None
+            if walls is None:
+                buf = sim.strips.guard_reduction(buf, STATS_SIZE)
+            else:  # the fixed walls' total force in the same collective (Boundary.reduced_by_guard)
+                buf, total = sim.strips.guard_reduction(buf, STATS_SIZE, sim.wall_sum)
+                walls.take_total(total)
             flags = buf[STATS_SIZE:]
             alarm, moved = flags[GF_ALARM], flags[GF_MOVED]
             stats = buf[:STATS_SIZE]

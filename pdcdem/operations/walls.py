@@ -296,12 +296,14 @@ class Boundary:
 
     def after_forces(self):
         """Once the forces are known: the wall grains' forces and power into the wall's sums,
-        the exact total force on each wall (reduced over the ranks), then the top wall's
-        y velocity (and its wall grains')."""
+        the exact total force on each wall (reduced over the ranks, here or with the guard's
+        collective: reduced_by_guard), then the top wall's y velocity (and its wall grains')."""
         sim = self.sim
         if sim.neighbours.build_step == sim.step_count:
             self.y_build, self.moved = self.y, 0.0
         self._book_rough()
+        if self.reduced_by_guard:
+            return
         self._reduce()
         if not self.pressure:
             return
@@ -329,12 +331,21 @@ class Boundary:
             if len(rows):
                 wm.rough_sums(rows, wall, g.force, g.vel, sim.wall_sum, sim.energy_terms)
 
-    def _reduce(self):
-        sim = self.sim
-        total = sim.strips.exact_sum(sim.wall_sum)
+    @property
+    def reduced_by_guard(self) -> bool:
+        """Whether the guard's collective at the step's end reduces the walls' sums (Guard.check):
+        fixed walls on several ranks. Only the top wall's kick needs the total within the step;
+        for fixed walls this saves one synchronisation of the ranks a step."""
+        return not self.pressure and self.sim.strips.size > 1
+
+    def take_total(self, total):
+        """The walls' sums reduced over the ranks (exact integer bins) into `force`."""
         out = np.zeros(len(total))
         read_back(total, out)
         self.force[:] = out.reshape(-1, 2)  # in place: the compiled loop holds this array
+
+    def _reduce(self):
+        self.take_total(self.sim.strips.exact_sum(self.sim.wall_sum))
 
     def is_free(self, rows, mass):
         """The rows of `rows` that are free grains (not wall grains)."""

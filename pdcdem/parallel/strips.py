@@ -506,15 +506,24 @@ class Strips:
         self.comm.Allreduce(buf, out, op=MPI.MAX)
         return out
 
-    def guard_reduction(self, buf: np.ndarray, n_sum: int) -> np.ndarray:
+    def guard_reduction(self, buf: np.ndarray, n_sum: int, bins: np.ndarray | None = None):
         """The per-step guard's one collective: buf[:n_sum] summed over the ranks (in rank
         order: the same bits on every rank), buf[n_sum:] maxed. An Allgather of one short
-        buffer. One rank: the buffer itself (the caller owns it)."""
+        buffer. One rank: the buffer itself (the caller owns it). With `bins` (integer bins,
+        as exact_sum's: the fixed walls' sums) their exact sum rides in the same message and
+        (reduced buf, summed bins) is returned."""
         if self.size == 1:
-            return buf
+            return buf if bins is None else (buf, bins.copy())
+        n = len(buf)
+        if bins is not None:  # the integers' bits travel as doubles and are summed as integers
+            buf = np.concatenate([buf, np.ascontiguousarray(bins, np.int64).ravel().view(np.float64)])
         every = np.empty((self.size, len(buf)))
         self.comm.Allgather(buf, every)
-        return np.concatenate([every[:, :n_sum].sum(axis=0), every[:, n_sum:].max(axis=0)])
+        reduced = np.concatenate([every[:, :n_sum].sum(axis=0), every[:, n_sum:n].max(axis=0)])
+        if bins is None:
+            return reduced
+        summed = np.ascontiguousarray(every[:, n:]).view(np.int64).sum(axis=0)
+        return reduced, summed.reshape(bins.shape)
 
     def exact_sum(self, bins: np.ndarray) -> np.ndarray:
         """Integer bins (the energy ledger's exact sums) summed over the ranks: integer
