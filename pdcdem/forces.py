@@ -96,7 +96,8 @@ class ContactForces:
 
     def adopt(self, sim, vel_jump, slot, kept, damping):
         """_pack's bundles of a list build the compiled loop made (NeighbourSchedule.adopt), with
-        the DEM kernel's spring map as the loop's steps since that build left it."""
+        the DEM kernel's spring map as the loop's steps since that build left it (DCDEM's
+        slot, kept and damping: _pack's empty ones)."""
         asm, lists, near = sim.asm, sim.lists, getattr(sim, "wall_near", None)
         self._packed_for = (asm, lists, near)
         self._rows = (len(sim.grains), asm.pos, asm.vel, asm.angle, asm.spin, asm.radius, asm.mass, asm.gid, vel_jump)

@@ -115,8 +115,8 @@ def test_loop_gives_the_step_paths_bits(case):
     assert a.loop.steps == 0 and b.loop.why_not is None
     assert b.loop.steps > steps // 2  # most steps went through the loop
     assert b.rebuilds > 1  # and it stopped for list builds
-    # one rank alone in DEM: the loop made the builds itself; else Python made them all
-    assert (b.loop.builds > 0) == (b.strips.alone and not b.dcdem)
+    # one rank alone (DEM or DCDEM): the loop made the builds itself; else Python made them all
+    assert (b.loop.builds > 0) == b.strips.alone
     if name == "dense_plane_shear" and b.boundary.pressure:  # the wall fell onto the pack and moved the lists
         assert b.boundary.y < scene["domain.length_y"] - 0.01 and b.boundary.force[1, 1] != 0.0
     if scene["domain.barostat_pressure"] is not None:  # the cell's height moved
@@ -134,10 +134,13 @@ def test_loop_gives_the_step_paths_bits(case):
 
 def test_loop_builds_around_a_sort():
     """Past SORT_EVERY steps the loop returns for the build that sorts (Python's) and makes the
-    builds before and after it itself; in an open cell (dem_steps, no walls) too."""
+    builds before and after it itself, DEM and DCDEM (its new surfaces); in an open cell
+    (dem_steps, dcdem_steps: no walls) too."""
     from pdcdem.operations.neighbours import SORT_EVERY
     for name, keys, steps in (("shear_cell", dict(SMALL, scene__method="dem"), SORT_EVERY + 300),
-                              ("oblique_impact", dict(scene__method="dem", output__progress=False), 3000)):
+                              ("shear_cell", dict(SMALL, dcdem__points=30), SORT_EVERY + 300),
+                              ("oblique_impact", dict(scene__method="dem", output__progress=False), 3000),
+                              ("oblique_impact", dict(scene__method="dcdem", output__progress=False), 3000)):
         a, b = run_both(load(name, **keys), steps)
         assert b.loop.builds > 0 and b.loop.builds < b.rebuilds - 1  # (the first build is the start's)
         assert a.neighbours.sorted_at == b.neighbours.sorted_at and a.neighbours.build_step == b.neighbours.build_step

@@ -130,10 +130,10 @@ class StepLoop:
 
     def _build(self, sim, m: int) -> tuple:
         """The loop's own list builds (physics/steploop.py Build): on one rank alone (no strip
-        links, no Lees-Edwards ring) in DEM; DCDEM's builds also place its surface points anew,
-        in Python. The builds of up to m steps, until the one that sorts."""
+        links, no Lees-Edwards ring), DEM or DCDEM (its surface points new and unset, as
+        Assembled's). The builds of up to m steps, until the one that sorts."""
         nb, strips, b = sim.neighbours, sim.strips, sim.boundary
-        active = strips.alone and not sim.dcdem
+        active = strips.alone
         free_only = isinstance(b, Boundary) and b.rough
         return (active, bool(strips.box.periodic_x), float(strips.box.length_x), float(strips.image_reach),
                 float(sim.margin + nb.skin), float(sim.reach + nb.skin), float(nb.skin), free_only,

@@ -210,13 +210,13 @@ def write_trace(trace, k, motion, force, torque, contact_points):
 
 
 @njit(inline="always")
-def build_lists(build, motion, images, s):
+def build_lists(build, motion, images, s, dcdem):
     """NeighbourSchedule.rebuild at step s on one rank alone, with the step path's operations in
     its order: the x fold (strips.apply_box), pos_ref from the folded positions, then build():
-    strips.build_alone's halo, assembled rows and lists, and forces.py's pack of them (the DEM
-    kernel's fresh spring map, kept and damping). The owned rows keep their order (no sort, no
-    migration), so the kicks' h/m, h/J and the walls' rows stay. Returns the new motion, images,
-    force rows and lists, and the arrays Python adopts."""
+    strips.build_alone's halo, assembled rows and lists, and forces.py's pack of them (DEM: the
+    kernel's fresh spring map, kept and damping; dcdem: _pack's empty ones). The owned rows keep
+    their order (no sort, no migration), so the kicks' h/m, h/J and the walls' rows stay.
+    Returns the new motion, images, force rows and lists, and the arrays Python adopts."""
     m = motion
     n = m.n_own
     if build.periodic:
@@ -227,9 +227,10 @@ def build_lists(build, motion, images, s):
         build.image_reach, build.margin, build.cell_min)
     n_all = len(gid)
     touching = np.empty(len(index), np.int64)
-    slot = spring_slots(start, index, gid)
-    kept = np.zeros(n, np.int32)
-    damping = np.full(len(index), np.nan)
+    if dcdem:  # (a constant of each entry point: the branch not taken is compiled away)
+        slot, kept, damping = np.zeros(0, np.int32), np.zeros(0, np.int32), np.full(0, np.nan)
+    else:
+        slot, kept, damping = spring_slots(start, index, gid), np.zeros(n, np.int32), np.full(len(index), np.nan)
     vel_jump = np.zeros(n_all)
     motion = Motion(n, pos[:n], vel[:n], angle[:n], spin[:n], m.pos_ref, mass[:n], m.inertia, gid[:n], radius[:n],
                     m.h_m, m.h_j)
@@ -254,15 +255,8 @@ def no_made():
 def dem_build(build, motion, images, args, s):
     """The loop's list build for dem_steps: the new force bundles, and `made` (its wall list empty)."""
     rows, lists, law = args
-    motion, images, rows, lists, made = build_lists(build, motion, images, s)
+    motion, images, rows, lists, made = build_lists(build, motion, images, s, False)
     return motion, images, (rows, lists, law), (*made, np.empty(0, np.int64))
-
-
-@njit(inline="always")
-def no_build(build, motion, images, args, s):
-    """For the entry points whose builds Python makes (DCDEM: its surface points too): never
-    called (build.active is False), typed as a build that changed nothing."""
-    return motion, images, args, no_made()
 
 
 # ---- the steps and their entry points. The steps are one function, inlined into each entry

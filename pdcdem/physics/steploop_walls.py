@@ -28,13 +28,21 @@ def walls_call(rows, lists, walls, law, old, new, dt, force, torque, out):
 
 @njit(inline="always")
 def dem_walls_build(build, motion, images, args, s):
-    """The loop's list build with walls (steploop.build_lists), then NeighbourSchedule.build's
-    wall list: the owned grains near a wall (wall_candidates), only the free ones beside rough
-    walls (Boundary.is_free). Returns the new force bundles and `made` with that list."""
+    """The loop's list build with walls (steploop.build_lists), then the wall list (wall_list).
+    Returns the new force bundles and `made` with that list."""
     rows, lists, walls, law = args
-    motion, images, rows, lists, made = build_lists(build, motion, images, s)
+    motion, images, rows, lists, made = build_lists(build, motion, images, s, False)
+    near = wall_list(build, motion, walls[0])
+    return motion, images, (rows, lists, (walls[0], near), law), (*made, near)
+
+
+@njit(inline="always")
+def wall_list(build, motion, lines):
+    """NeighbourSchedule.build's wall list after the loop's build (DEM's and DCDEM's): the
+    owned grains near a wall (wall_candidates), only the free ones beside rough walls
+    (Boundary.is_free)."""
     m = motion
-    near = wall_candidates(m.pos_ref, m.radius, walls[0], build.skin)
+    near = wall_candidates(m.pos_ref, m.radius, lines, build.skin)
     if build.free_only:
         keep = np.empty(len(near), np.int64)
         k = 0
@@ -43,7 +51,7 @@ def dem_walls_build(build, motion, images, args, s):
                 keep[k] = a
                 k += 1
         near = keep[:k]
-    return motion, images, (rows, lists, (walls[0], near), law), (*made, near)
+    return near
 
 
 @njit(cache=True)
