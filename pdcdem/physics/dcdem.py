@@ -275,8 +275,7 @@ def dcdem_forces(rows, surface, lists, law, old, new, dt, sums):
     """The DCDEM step's forces, every bundle as a plain tuple (bundles.py)."""
     rows, surface, lists, law = Rows(*rows), Surface(*surface), Lists(*lists), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
-    begin_step(new, sums)
-    dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums)
+    pair_forces_of(rows, surface, lists, law, old, new, dt, sums)
 
 
 @njit(cache=True)
@@ -286,14 +285,32 @@ def dcdem_forces_walls(rows, surface, lists, walls, law, old, new, dt, sums):
     DCDEM impact imports walls.py but never compiles its kernels)."""
     rows, surface, lists, walls, law = Rows(*rows), Surface(*surface), Lists(*lists), Walls(*walls), law_of(law)
     old, new, sums = History(*old), History(*new), Sums(*sums)
-    begin_step(new, sums)
-    dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums)
+    pair_forces_of(rows, surface, lists, law, old, new, dt, sums)
     dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums)
 
 
+@njit(inline="always")
+def pair_forces_of(rows, surface, lists, law, old, new, dt, sums):
+    """dcdem_pair_forces on the bundles' arrays (as dem.dem_pair_forces: the compiled step loop
+    calls the kernel with arrays, each array of a bundle given to a compiled call costing it a
+    reference counted each way)."""
+    dcdem_pair_forces(rows.n_own, rows.pos, rows.vel, rows.angle, rows.spin, rows.radius, rows.mass, rows.gid,
+                      rows.vel_jump, surface.points, surface.table_c, surface.table_s, surface.placed,
+                      surface.weight_exponent, surface.measure, surface.candidate, lists.owner, lists.index,
+                      lists.touching, law, old.count, old.partner, old.point, old.xi, old.weight, new.count,
+                      new.partner, new.point, new.xi, new.weight, sums.force, sums.torque, sums.contact_points,
+                      sums.point_force, sums.point_alpha, sums.wall_force, sums.wall_sum, sums.stats, sums.energy,
+                      sums.contact_log, sums.contact_count, dt)
+
+
 @njit(cache=True)
-def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
-    """Add the DCDEM pair forces on each owned grain; write its new per-point history.
+def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump, points, table_c, table_s, placed, q,
+                      measure, candidate, nbr_owner, nbr_index, touching, law, old_count, old_partner, old_point,
+                      old_xi, old_weight, n_count, n_partner, n_point, n_xi, n_weight, force, torque, contact_points,
+                      point_force, point_alpha, wall_force, wall_sum, stats, energy, contact_log, contact_count, dt):
+    """Add the DCDEM pair forces on each owned grain, after emptying the step's outputs
+    (bundles.begin_step); write its new per-point history. The bundles' arrays
+    (pair_forces_of), named again below as the bundles the body reads.
 
     sums.contact_points[a] counts A's points in contact. sums.point_force / point_alpha
     (n_own, Np, ...) receive F_A^i and alpha_A^i when they are not empty (impact diagnostics
@@ -301,14 +318,11 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     whose grains can touch, in list order (each grain's pairs then still add up in global-id
     order).
     """
-    pos, vel, angle, spin, radius, mass, gid = (rows.pos, rows.vel, rows.angle, rows.spin, rows.radius, rows.mass,
-                                                rows.gid)
-    points, table_c, table_s, placed = surface.points, surface.table_c, surface.table_s, surface.placed
-    q, measure, candidate = surface.weight_exponent, surface.measure, surface.candidate
-    nbr_owner, nbr_index, touching = lists.owner, lists.index, lists.touching
-    force, torque, contact_points, stats, energy = sums.force, sums.torque, sums.contact_points, sums.stats, sums.energy
-    point_force, point_alpha = sums.point_force, sums.point_alpha
-    old_count, old_partner, old_point, old_xi, old_weight = old.count, old.partner, old.point, old.xi, old.weight
+    rows = Rows(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump)
+    new = History(n_count, n_partner, n_point, n_xi, n_weight)
+    sums = Sums(force, torque, contact_points, point_force, point_alpha, wall_force, wall_sum, stats, energy,
+                contact_log, contact_count)
+    begin_step(new, sums)
     dt_hist = dt
     n_p = points.shape[1]
     record = point_force.shape[0] > 0

@@ -9,7 +9,8 @@ cell the schedule's test in sheared coordinates on the drifted positions, with t
 margins), the halo refresh of a rank that is its own neighbour (the Lees-Edwards images
 through the seam, in the barostat's current box, and the periodic x images), the scene's
 force kernels (DEM: forces.py's bundles' arrays into dem.pair_forces and walls.wall_forces,
-which its entry points call; DCDEM: forces.py's entry points and bundles), the body force, the
+which its entry points call; DCDEM: the arrays into dcdem.dcdem_pair_forces, and the bundles
+into walls.dcdem_wall_forces, as dcdem.dcdem_forces_walls), the body force, the
 walls' own update (Boundary.after_forces on one rank: the rough walls' sums, the walls' total
 force, the top wall's kick; physics/wall_motion.py) or the barostat's (its stress from the
 step's contact log, the rescale's work, the height's rate; physics/barostat.py), the
@@ -19,10 +20,11 @@ trace. At a step that needs a list build the loop returns after the drift; Pytho
 the lists (neighbours.py, as the step path does) and calls the loop again to go on from that
 step's forces (`resume`). It stops after a step whose guard raises an alarm (before that
 step's fold: Python then decides, as after any step). On one rank alone (no Lees-Edwards
-ring) a DEM scene's build is the loop's own (`Build`): NeighbourSchedule.rebuild's operations
-without the ones it leaves to Python (the spatial sort, every SORT_EVERY steps: the loop then
-returns as above; the balance and the migration do nothing on one rank), and the arrays of the
-last build are handed back (`made`). At 357 grains the round trip through Python at each of
+ring) a scene's build is the loop's own (`Build`; DCDEM's with its new surface, whose points
+the kernels place): NeighbourSchedule.rebuild's operations without the ones it leaves to
+Python (the spatial sort, every SORT_EVERY steps: the loop then returns as above; the balance
+and the migration do nothing on one rank), and the arrays of the last build are handed back
+(`made`). At 357 grains the round trip through Python at each of
 them cost more than the steps between two builds' forces (~7 us a step). What only Python
 does (recorders' writes, sorts, reports) is left to the steps the caller
 (operations/steploop.py) does not give the loop.

@@ -3,23 +3,30 @@
 import numpy as np
 from numba import njit
 
+from ..contact.law import law_of
+from .bundles import History, Lists, Rows, Surface, Walls
 from .steploop import build_lists, steps, sums_of
 from .steploop_walls import wall_list
-from .dcdem import dcdem_forces, dcdem_forces_walls
+from .dcdem import pair_forces_of
+from .walls import dcdem_wall_forces
 
 
 @njit(inline="always")
 def dcdem_call(args, old, new, dt, force, torque, out):
-    rows, surface, lists, law = args
-    surface[3][:] = 0  # Surface.placed: no point is placed at the start of a step
-    dcdem_forces(rows, surface, lists, law, old, new, dt, sums_of(force, torque, out))
+    """dcdem.dcdem_forces: the loop's force call, on arrays (as steploop.dem_call)."""
+    args[1][3][:] = 0  # Surface.placed: no point is placed at the start of a step
+    pair_forces_of(Rows(*args[0]), Surface(*args[1]), Lists(*args[2]), law_of(args[3]), History(*old), History(*new),
+                   dt, sums_of(force, torque, out))
 
 
 @njit(inline="always")
 def dcdem_walls_call(args, old, new, dt, force, torque, out):
-    rows, surface, lists, walls, law = args
-    surface[3][:] = 0
-    dcdem_forces_walls(rows, surface, lists, walls, law, old, new, dt, sums_of(force, torque, out))
+    """dcdem.dcdem_forces_walls, the pair forces on arrays."""
+    args[1][3][:] = 0
+    rows, surface, walls, law = Rows(*args[0]), Surface(*args[1]), Walls(*args[3]), law_of(args[4])
+    old, new, sums = History(*old), History(*new), sums_of(force, torque, out)
+    pair_forces_of(rows, surface, Lists(*args[2]), law, old, new, dt, sums)
+    dcdem_wall_forces(rows, surface, walls, law, old, new, dt, sums)
 
 
 @njit(inline="always")
