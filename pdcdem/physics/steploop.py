@@ -9,7 +9,8 @@ cell the schedule's test in sheared coordinates on the drifted positions, with t
 margins), the halo refresh of a rank that is its own neighbour (the Lees-Edwards images
 through the seam, in the barostat's current box, and the periodic x images), the scene's
 force kernels (DEM: forces.py's bundles' arrays into dem.pair_forces and walls.wall_forces,
-which its entry points call; DCDEM: forces.py's entry points and bundles), the body force, the
+which its entry points call; DCDEM: the arrays into dcdem.dcdem_pair_forces, and the bundles
+into walls.dcdem_wall_forces, as dcdem.dcdem_forces_walls), the body force, the
 walls' own update (Boundary.after_forces on one rank: the rough walls' sums, the walls' total
 force, the top wall's kick; physics/wall_motion.py) or the barostat's (its stress from the
 step's contact log, the rescale's work, the height's rate; physics/barostat.py), the
@@ -19,10 +20,11 @@ trace. At a step that needs a list build the loop returns after the drift; Pytho
 the lists (neighbours.py, as the step path does) and calls the loop again to go on from that
 step's forces (`resume`). It stops after a step whose guard raises an alarm (before that
 step's fold: Python then decides, as after any step). On one rank alone (no Lees-Edwards
-ring) a DEM scene's build is the loop's own (`Build`): NeighbourSchedule.rebuild's operations
-without the ones it leaves to Python (the spatial sort, every SORT_EVERY steps: the loop then
-returns as above; the balance and the migration do nothing on one rank), and the arrays of the
-last build are handed back (`made`). At 357 grains the round trip through Python at each of
+ring) a scene's build is the loop's own (`Build`; DCDEM's with its new surface, whose points
+the kernels place): NeighbourSchedule.rebuild's operations without the ones it leaves to
+Python (the spatial sort, every SORT_EVERY steps: the loop then returns as above; the balance
+and the migration do nothing on one rank), and the arrays of the last build are handed back
+(`made`). At 357 grains the round trip through Python at each of
 them cost more than the steps between two builds' forces (~7 us a step). What only Python
 does (recorders' writes, sorts, reports) is left to the steps the caller
 (operations/steploop.py) does not give the loop.
@@ -210,13 +212,13 @@ def write_trace(trace, k, motion, force, torque, contact_points):
 
 
 @njit(inline="always")
-def build_lists(build, motion, images, s):
+def build_lists(build, motion, images, s, dcdem):
     """NeighbourSchedule.rebuild at step s on one rank alone, with the step path's operations in
     its order: the x fold (strips.apply_box), pos_ref from the folded positions, then build():
-    strips.build_alone's halo, assembled rows and lists, and forces.py's pack of them (the DEM
-    kernel's fresh spring map, kept and damping). The owned rows keep their order (no sort, no
-    migration), so the kicks' h/m, h/J and the walls' rows stay. Returns the new motion, images,
-    force rows and lists, and the arrays Python adopts."""
+    strips.build_alone's halo, assembled rows and lists, and forces.py's pack of them (DEM: the
+    kernel's fresh spring map, kept and damping; dcdem: _pack's empty ones). The owned rows keep
+    their order (no sort, no migration), so the kicks' h/m, h/J and the walls' rows stay.
+    Returns the new motion, images, force rows and lists, and the arrays Python adopts."""
     m = motion
     n = m.n_own
     if build.periodic:
@@ -227,9 +229,10 @@ def build_lists(build, motion, images, s):
         build.image_reach, build.margin, build.cell_min)
     n_all = len(gid)
     touching = np.empty(len(index), np.int64)
-    slot = spring_slots(start, index, gid)
-    kept = np.zeros(n, np.int32)
-    damping = np.full(len(index), np.nan)
+    if dcdem:  # (a constant of each entry point: the branch not taken is compiled away)
+        slot, kept, damping = np.zeros(0, np.int32), np.zeros(0, np.int32), np.full(0, np.nan)
+    else:
+        slot, kept, damping = spring_slots(start, index, gid), np.zeros(n, np.int32), np.full(len(index), np.nan)
     vel_jump = np.zeros(n_all)
     motion = Motion(n, pos[:n], vel[:n], angle[:n], spin[:n], m.pos_ref, mass[:n], m.inertia, gid[:n], radius[:n],
                     m.h_m, m.h_j)
@@ -254,15 +257,8 @@ def no_made():
 def dem_build(build, motion, images, args, s):
     """The loop's list build for dem_steps: the new force bundles, and `made` (its wall list empty)."""
     rows, lists, law = args
-    motion, images, rows, lists, made = build_lists(build, motion, images, s)
+    motion, images, rows, lists, made = build_lists(build, motion, images, s, False)
     return motion, images, (rows, lists, law), (*made, np.empty(0, np.int64))
-
-
-@njit(inline="always")
-def no_build(build, motion, images, args, s):
-    """For the entry points whose builds Python makes (DCDEM: its surface points too): never
-    called (build.active is False), typed as a build that changed nothing."""
-    return motion, images, args, no_made()
 
 
 # ---- the steps and their entry points. The steps are one function, inlined into each entry
