@@ -628,6 +628,29 @@ def test_weight_exponent_large_gives_the_deepest_point_pair():
     assert errors[0] > 0.1 and errors[2] > 1e-3 and errors[-1] < 1e-14
 
 
+def test_weight_power_is_pow_to_the_bit():
+    """dcdem.weight_power(x, q) is x ** q (libm's pow) to the last bit: for q = 4 without pow
+    where x^4 is clear of a rounding midpoint, pow itself elsewhere; on x like the kernel's
+    weights, tiny and huge x, x near 1, the range's ends, and q other than 4."""
+    from numba import njit
+    from pdcdem.physics.dcdem import weight_power
+
+    @njit
+    def mismatches(xs, q):
+        bad = 0
+        for x in xs:
+            y = weight_power(x, q)
+            bad += not (y == x ** q or (y != y and x ** q != x ** q))
+        return bad
+
+    rng = np.random.default_rng(4)
+    xs = np.concatenate([rng.random(2_000_000), rng.random(200_000) * 1e-3, np.exp(rng.uniform(-160, 160, 400_000)),
+                         1.0 + (rng.random(200_000) - 0.5) * 1e-6, [0.0, 1.0, 2.0, 0.5, 1e-60, 1e60, np.inf, np.nan],
+                         [np.nextafter(1e-60, 0), np.nextafter(1e60, np.inf)]])
+    for q in (4.0, 3.0, 2.5):
+        assert mismatches(xs, q) == 0, q
+
+
 def test_sphere_mass_model():
     """grains.mass_model = "sphere": m = 4/3 pi R^3 rho and J = 2/5 m R^2 in grain_mass and in
     a Simulation's grains; the DCDEM impact at Np = 50 then lasts pi sqrt(m*/k_n) of those

@@ -18,7 +18,10 @@ the pair. In the one-point limit they are DEM's; the ledger's balance error meas
 import math
 
 import numpy as np
+from llvmlite import ir
 from numba import njit
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 from ..contact.law import (damping_n, dashpot_power, law_of, normal_energy, normal_force, reduced_mass, sliding,
                            tangential_energy, tangential_energy_change, tangential_force)
@@ -50,6 +53,40 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
 # so the window search gives the search's partners, in its order, to the last bit.
 EDGE = 1.0 - 1e-3
 EPS = 2.220446049250313e-16  # the double's unit round-off times 2 (machine epsilon)
+
+
+@intrinsic
+def fma(typingctx, x, y, z):
+    """x y + z rounded once (LLVM's fma: the instruction where the CPU has one)."""
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]), "llvm.fma.f64")
+        return builder.call(fn, args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+ULP_PROBE = 0.75 * EPS  # r + r ULP_PROBE rounds to the double after r (r > 0)
+
+
+@njit(inline="always")
+def weight_power(x, q):
+    """x ** q, bit for bit, without pow's log and exp for the default q = 4 (pow was a sixth of
+    the kernel). x^4 = (a + e_a)^2 with a + e_a = x^2 exactly (fma), to about 2^-104 relative,
+    rounded once to r. libm's pow is within 0.54 ulp of x^4 (glibc's e_pow.c, from Arm's
+    optimized routines), so when x^4 lies within 0.45 ulp of r (the other doubles are then
+    more than 0.54 ulp away) pow returns r; near a midpoint (a tenth of the x), at a power of
+    two (whose lower neighbour is half an ulp away), outside the range where no term under-
+    or overflows, and for any other q, pow itself decides."""
+    if q == 4.0 and 1e-60 < x < 1e60:
+        a = x * x
+        e_a = fma(x, x, -a)
+        h = a * a
+        t = fma(a, a, -h) + 2.0 * a * e_a  # e_a^2 < 2^-105 h is left out
+        r = h + t
+        ulp = (r + r * ULP_PROBE) - r
+        if abs((h - r) + t) <= 0.45 * ulp and ulp != r * EPS:
+            return r
+    return x ** q
 
 
 @njit(inline="always")
@@ -444,7 +481,7 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
                     continue
                 # dx/ds_A instead of dx: the scale cancels in every weighted mean and
                 # keeps alpha clear of underflow at large exponents
-                al = (abs(nix * njx + niy * njy) * dx / ds_a) ** q
+                al = weight_power(abs(nix * njx + niy * njy) * dx / ds_a, q)
                 if al <= 0.0:
                     continue
                 vjx, vjy = point_velocity(vel, spin, b, rjx - xb, rjy - yb)
