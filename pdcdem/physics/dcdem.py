@@ -30,7 +30,7 @@ from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, S
                       point_velocity)
 from .history import share_out, store
 from .ledger import EN_SPRINGS_DROPPED, exact_add, note_energy
-from .surface import arc_range, chord_normal, half_arc, place_arc_turned, place_grain
+from .surface import arc_range, chord_normal, half_arc, place_arc_at
 from .walls import dcdem_wall_forces
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
@@ -340,14 +340,14 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     """
     pos, vel, angle, spin, radius, mass, gid = (rows.pos, rows.vel, rows.angle, rows.spin, rows.radius, rows.mass,
                                                 rows.gid)
-    points, table_c, table_s, placed = surface.points, surface.table_c, surface.table_s, surface.placed
+    table_c, table_s = surface.table_c, surface.table_s
     q, measure, candidate = surface.weight_exponent, surface.measure, surface.candidate
     nbr_owner, nbr_index, touching = lists.owner, lists.index, lists.touching
     force, torque, contact_points, stats, energy = sums.force, sums.torque, sums.contact_points, sums.stats, sums.energy
     point_force, point_alpha = sums.point_force, sums.point_alpha
     old_count, old_partner, old_point, old_xi, old_weight = old.count, old.partner, old.point, old.xi, old.weight
     dt_hist = dt
-    n_p = points.shape[1]
+    n_p = surface.points.shape[1]
     record = point_force.shape[0] > 0
     log = sums.contact_log.shape[0] > 0  # the contact log (stress, contact output) only at steps that record it
     # per-point scratch for the partners j of the current point i
@@ -356,6 +356,12 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     buf_al = np.empty(n_p)
     buf_vn = np.empty(n_p)
     buf_vt = np.empty(n_p)
+    # the pair's points: A's arc in arc_a[0], B's window (or whole circle) in arc_b[0], at their
+    # indices. Placed for each pair that reads them into scratch that stays in cache, not into
+    # surface.points (1.4 KB a grain at Np = 90, 8 MB at 5712 grains: each arc placed there
+    # and read back missed the cache); the same values, so the same bits
+    arc_a = np.empty((1, n_p, 2))
+    arc_b = np.empty((1, n_p, 2))
     # B's chord normals in the current pair: normal_b[j] holds point j's when normal_pair[j]
     # is the pair's index c (the same formula, so the same bits, as computing it again)
     normal_b = np.empty((n_p, 2))
@@ -367,16 +373,22 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
     kept = np.zeros(rows.n_own, np.int64)
     # Most listed pairs are near but apart. Points on circles a gap g apart have
     # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain whose
-    # normal measures dx), so no point of a pair with g >= ds_A^2 / min(R_A, R_B) touches: skip
-    # it before the square root and the placing of points (margin 2 over round-off; "not
-    # beyond", so that a NaN pair is kept). The gap tested is that bound's largest over the
-    # rows, (2 pi / Np)^2 R_max^2 / R_min (the same for equal grains): one test per entry
+    # normal measures dx), so no point pair of a pair with g >= ds_A^2 / (2 min(R_A, R_B)) has
+    # dx > 0, and the pair adds nothing: skip it before the square root and the placing of
+    # points ("not beyond", so that a NaN pair is kept). The gap tested is that bound's largest
+    # over the rows, (2 pi / Np)^2 R_max^2 / (2 R_min) (the same for equal grains), 1e-3 wider
+    # and plus the round-off of dx (search_ranges' tol at its largest): one test per entry
     # without a division, and any larger gap only keeps more pairs for the exact tests below.
-    r_min, r_max = np.inf, 0.0
+    # (With twice that gap, 10% more of the pairs searched at Np = 90 had no point in contact.)
+    r_min, r_max, p_max = np.inf, 0.0, 0.0
     for g in range(len(radius)):
         r_min = min(r_min, radius[g])
         r_max = max(r_max, radius[g])
-    gap = (2.0 * math.pi / n_p) ** 2 * r_max * r_max / r_min if len(radius) else 0.0
+        p_max = max(p_max, abs(pos[g, 0]), abs(pos[g, 1]))
+    gap = 0.0
+    if len(radius):
+        gap = ((1.0 + 1e-3) * 0.5 * (2.0 * math.pi / n_p) ** 2 * r_max * r_max / r_min + 2e-9 * r_max
+               + 64.0 * EPS * (1.0 + r_max / r_min) * (4.0 * p_max + 16.0 * r_max))
     n_touch = 0
     done = 0  # the owned grains below it are booked in the ledger's dropped springs (dropped_until)
     for s in range(len(nbr_index)):
@@ -412,20 +424,18 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         # the points read: A's arc, B's window (the per-point arcs lie in it), and the
         # neighbours either side for the chord normals; all of B without a window, or when a
         # point needs B's arc facing it (partners_on_arc)
-        if not placed[a]:
-            if not turned[a]:
-                turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
-                turned[a] = 1
-            place_arc_turned(pos, turn[a, 0], turn[a, 1], a, table_c, table_s, points, k_lo - 1, k_hi + 1)
-        if not placed[b]:
-            if w_hi >= w_lo:
-                if not turned[b]:
-                    turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
-                    turned[b] = 1
-                place_arc_turned(pos, turn[b, 0], turn[b, 1], b, table_c, table_s, points, w_lo - 1, w_hi + 1)
-            else:
-                place_grain(pos, angle, radius, b, table_c, table_s, points)
-                placed[b] = 1
+        if not turned[a]:
+            turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
+            turned[a] = 1
+        if not turned[b]:
+            turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
+            turned[b] = 1
+        place_arc_at(xa, ya, turn[a, 0], turn[a, 1], table_c, table_s, arc_a, 0, k_lo - 1, k_hi + 1)
+        whole_b = w_hi < w_lo
+        if whole_b:
+            place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+        else:
+            place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, w_lo - 1, w_hi + 1)
         c_n = 0.0  # C_n, at the pair's first point in contact (many pairs searched have none)
         first = new.count[a]  # this pair's springs are stored from here
         old_first, old_last = 0, -2  # partner_slots, at the pair's first point in contact
@@ -444,26 +454,26 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
         w_hi += w_lo % n_p - w_lo
         w_lo = w_lo % n_p
         if w_hi >= w_lo and s_b2 < np.inf:
-            w_lo, w_hi = trim_window(points, b, w_lo, w_hi, xa, ya, s_b2)
+            w_lo, w_hi = trim_window(arc_b, 0, w_lo, w_hi, xa, ya, s_b2)
             if w_hi < w_lo:
                 continue
         i = k_lo % n_p - 1
         for k in range(k_lo, k_hi + 1):
             i = i + 1 if i + 1 < n_p else 0
-            rix, riy = points[a, i, 0], points[a, i, 1]
+            rix, riy = arc_a[0, i, 0], arc_a[0, i, 1]
             if (rix - xb) ** 2 + (riy - yb) ** 2 >= s_a2:  # beyond s_a: no partner can overlap
                 continue
-            n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
+            n_j = partners_in_window(arc_b, rix, riy, 0, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
                                      inv_rb, tol)
             if n_j < 0:
-                if not placed[b]:  # the arc facing the point can reach past the window
-                    place_grain(pos, angle, radius, b, table_c, table_s, points)
-                    placed[b] = 1
-                n_j = partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
+                if not whole_b:  # the arc facing the point can reach past the window
+                    place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+                    whole_b = True
+                n_j = partners_on_arc(arc_b, rix, riy, 0, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
                                       inv_ra, inv_rb, tol)
             if n_j == 0:
                 continue
-            nix, niy = chord_normal(points, a, i, xa, ya)
+            nix, niy = chord_normal(arc_a, 0, i, xa, ya)
             tix, tiy = -niy, nix
             vix, viy = point_velocity(vel, spin, a, rix - xa, riy - ya)
             m = 0
@@ -471,9 +481,9 @@ def dcdem_pair_forces(rows, surface, lists, law, old, new, dt, sums):
             vt_sum = 0.0
             for p in range(n_j):
                 j = buf_j[p]
-                rjx, rjy = points[b, j, 0], points[b, j, 1]
+                rjx, rjy = arc_b[0, j, 0], arc_b[0, j, 1]
                 if normal_pair[j] != c:  # B's point j is the partner of several points of A
-                    normal_b[j, 0], normal_b[j, 1] = chord_normal(points, b, j, xb, yb)
+                    normal_b[j, 0], normal_b[j, 1] = chord_normal(arc_b, 0, j, xb, yb)
                     normal_pair[j] = c
                 njx, njy = normal_b[j, 0], normal_b[j, 1]
                 dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)

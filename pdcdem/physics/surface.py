@@ -41,16 +41,22 @@ def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
 def place_arc_turned(pos, c, s, a, ck, sk, points, lo, hi):
     """place_arc with the grain's turn (c, s) = R_a (cos, sin)(angle_a) given (the pair kernel
     computes it once per grain and step, not once per arc)."""
+    place_arc_at(pos[a, 0], pos[a, 1], c, s, ck, sk, points, a, lo, hi)
+
+
+@njit(inline="always")
+def place_arc_at(x, y, c, s, ck, sk, points, row, lo, hi):
+    """place_arc_turned of a grain centred at (x, y) into points[row]: the pair kernel places
+    a pair's arcs into scratch rows of its own (the same values, so the same bits)."""
     n_p = points.shape[1]
     count = min(hi - lo + 1, n_p)
     lo = lo % n_p
-    x, y = pos[a, 0], pos[a, 1]
     for k in range(lo, min(lo + count, n_p)):  # then the part past index Np - 1, from 0
-        points[a, k, 0] = x + (c * ck[k] - s * sk[k])
-        points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+        points[row, k, 0] = x + (c * ck[k] - s * sk[k])
+        points[row, k, 1] = y + (s * ck[k] + c * sk[k])
     for k in range(lo + count - n_p):
-        points[a, k, 0] = x + (c * ck[k] - s * sk[k])
-        points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+        points[row, k, 0] = x + (c * ck[k] - s * sk[k])
+        points[row, k, 1] = y + (s * ck[k] + c * sk[k])
 
 
 @njit(inline="always")
