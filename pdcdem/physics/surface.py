@@ -29,8 +29,9 @@ def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
     (angle addition), one cos/sin pair per call instead of one per point.
 
     The pair kernel places the arcs of a pair's grains that it reads (a grain's whole circle
-    is 7x the points a contact reads at Np = 90); the wall kernel places whole grains, once
-    a step (their `placed` flags). A separate pass over every grain's points, owned and halo,
+    is 7x the points a contact reads at Np = 90), for each pair, into scratch rows of its own
+    (place_arc_at; in the grains' rows each arc missed the cache); the wall kernel places
+    whole grains into their rows, once a step (their `placed` flags). A separate pass over every grain's points, owned and halo,
     was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which share the
     memory bus. The kernels test the flags themselves: behind the test in an inlined helper,
     numba kept reference counting of the arrays on every call (8% of the pair kernel)."""
