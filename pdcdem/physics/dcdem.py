@@ -18,7 +18,10 @@ the pair. In the one-point limit they are DEM's; the ledger's balance error meas
 import math
 
 import numpy as np
+from llvmlite import ir
 from numba import njit
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 from ..contact.law import (damping_n, dashpot_power, law_of, normal_energy, normal_force, reduced_mass, sliding,
                            tangential_energy, tangential_energy_change, tangential_force)
@@ -27,7 +30,7 @@ from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, S
                       point_velocity)
 from .history import share_out, store
 from .ledger import EN_SPRINGS_DROPPED, exact_add, note_energy
-from .surface import arc_range, chord_normal, half_arc, place_arc_turned, place_grain
+from .surface import arc_range, chord_normal, half_arc, place_arc_at
 from .walls import dcdem_wall_forces
 
 MEASURE_PAPER, MEASURE_PARTNER, MEASURE_SYMMETRIC = 0, 1, 2
@@ -50,6 +53,40 @@ def point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy):
 # so the window search gives the search's partners, in its order, to the last bit.
 EDGE = 1.0 - 1e-3
 EPS = 2.220446049250313e-16  # the double's unit round-off times 2 (machine epsilon)
+
+
+@intrinsic
+def fma(typingctx, x, y, z):
+    """x y + z rounded once (LLVM's fma: the instruction where the CPU has one)."""
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]), "llvm.fma.f64")
+        return builder.call(fn, args)
+    return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+ULP_PROBE = 0.75 * EPS  # r + r ULP_PROBE rounds to the double after r (r > 0)
+
+
+@njit(inline="always")
+def weight_power(x, q):
+    """x ** q, bit for bit, without pow's log and exp for the default q = 4 (pow was a sixth of
+    the kernel). x^4 = (a + e_a)^2 with a + e_a = x^2 exactly (fma), to about 2^-104 relative,
+    rounded once to r. libm's pow is within 0.54 ulp of x^4 (glibc's e_pow.c, from Arm's
+    optimized routines), so when x^4 lies within 0.45 ulp of r (the other doubles are then
+    more than 0.54 ulp away) pow returns r; near a midpoint (a tenth of the x), at a power of
+    two (whose lower neighbour is half an ulp away), outside the range where no term under-
+    or overflows, and for any other q, pow itself decides."""
+    if q == 4.0 and 1e-60 < x < 1e60:
+        a = x * x
+        e_a = fma(x, x, -a)
+        h = a * a
+        t = fma(a, a, -h) + 2.0 * a * e_a  # e_a^2 < 2^-105 h is left out
+        r = h + t
+        ulp = (r + r * ULP_PROBE) - r
+        if abs((h - r) + t) <= 0.45 * ulp and ulp != r * EPS:
+            return r
+    return x ** q
 
 
 @njit(inline="always")
@@ -333,6 +370,12 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
     buf_al = np.empty(n_p)
     buf_vn = np.empty(n_p)
     buf_vt = np.empty(n_p)
+    # the pair's points: A's arc in arc_a[0], B's window (or whole circle) in arc_b[0], at their
+    # indices. Placed for each pair that reads them into scratch that stays in cache, not into
+    # surface.points (1.4 KB a grain at Np = 90, 8 MB at 5712 grains: each arc placed there
+    # and read back missed the cache); the same values, so the same bits
+    arc_a = np.empty((1, n_p, 2))
+    arc_b = np.empty((1, n_p, 2))
     # B's chord normals in the current pair: normal_b[j] holds point j's when normal_pair[j]
     # is the pair's index c (the same formula, so the same bits, as computing it again)
     normal_b = np.empty((n_p, 2))
@@ -344,16 +387,22 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
     kept = np.zeros(rows.n_own, np.int64)
     # Most listed pairs are near but apart. Points on circles a gap g apart have
     # dx < ds^2 / (2 R) - g for every point pair within ds (R the radius of the grain whose
-    # normal measures dx), so no point of a pair with g >= ds_A^2 / min(R_A, R_B) touches: skip
-    # it before the square root and the placing of points (margin 2 over round-off; "not
-    # beyond", so that a NaN pair is kept). The gap tested is that bound's largest over the
-    # rows, (2 pi / Np)^2 R_max^2 / R_min (the same for equal grains): one test per entry
+    # normal measures dx), so no point pair of a pair with g >= ds_A^2 / (2 min(R_A, R_B)) has
+    # dx > 0, and the pair adds nothing: skip it before the square root and the placing of
+    # points ("not beyond", so that a NaN pair is kept). The gap tested is that bound's largest
+    # over the rows, (2 pi / Np)^2 R_max^2 / (2 R_min) (the same for equal grains), 1e-3 wider
+    # and plus the round-off of dx (search_ranges' tol at its largest): one test per entry
     # without a division, and any larger gap only keeps more pairs for the exact tests below.
-    r_min, r_max = np.inf, 0.0
+    # (With twice that gap, 10% more of the pairs searched at Np = 90 had no point in contact.)
+    r_min, r_max, p_max = np.inf, 0.0, 0.0
     for g in range(len(radius)):
         r_min = min(r_min, radius[g])
         r_max = max(r_max, radius[g])
-    gap = (2.0 * math.pi / n_p) ** 2 * r_max * r_max / r_min if len(radius) else 0.0
+        p_max = max(p_max, abs(pos[g, 0]), abs(pos[g, 1]))
+    gap = 0.0
+    if len(radius):
+        gap = ((1.0 + 1e-3) * 0.5 * (2.0 * math.pi / n_p) ** 2 * r_max * r_max / r_min + 2e-9 * r_max
+               + 64.0 * EPS * (1.0 + r_max / r_min) * (4.0 * p_max + 16.0 * r_max))
     n_touch = 0
     done = 0  # the owned grains below it are booked in the ledger's dropped springs (dropped_until)
     for s in range(len(nbr_index)):
@@ -389,20 +438,18 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
         # the points read: A's arc, B's window (the per-point arcs lie in it), and the
         # neighbours either side for the chord normals; all of B without a window, or when a
         # point needs B's arc facing it (partners_on_arc)
-        if not placed[a]:
-            if not turned[a]:
-                turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
-                turned[a] = 1
-            place_arc_turned(pos, turn[a, 0], turn[a, 1], a, table_c, table_s, points, k_lo - 1, k_hi + 1)
-        if not placed[b]:
-            if w_hi >= w_lo:
-                if not turned[b]:
-                    turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
-                    turned[b] = 1
-                place_arc_turned(pos, turn[b, 0], turn[b, 1], b, table_c, table_s, points, w_lo - 1, w_hi + 1)
-            else:
-                place_grain(pos, angle, radius, b, table_c, table_s, points)
-                placed[b] = 1
+        if not turned[a]:
+            turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
+            turned[a] = 1
+        if not turned[b]:
+            turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
+            turned[b] = 1
+        place_arc_at(xa, ya, turn[a, 0], turn[a, 1], table_c, table_s, arc_a, 0, k_lo - 1, k_hi + 1)
+        whole_b = w_hi < w_lo
+        if whole_b:
+            place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+        else:
+            place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, w_lo - 1, w_hi + 1)
         c_n = 0.0  # C_n, at the pair's first point in contact (many pairs searched have none)
         first = new.count[a]  # this pair's springs are stored from here
         old_first, old_last = 0, -2  # partner_slots, at the pair's first point in contact
@@ -421,26 +468,26 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
         w_hi += w_lo % n_p - w_lo
         w_lo = w_lo % n_p
         if w_hi >= w_lo and s_b2 < np.inf:
-            w_lo, w_hi = trim_window(points, b, w_lo, w_hi, xa, ya, s_b2)
+            w_lo, w_hi = trim_window(arc_b, 0, w_lo, w_hi, xa, ya, s_b2)
             if w_hi < w_lo:
                 continue
         i = k_lo % n_p - 1
         for k in range(k_lo, k_hi + 1):
             i = i + 1 if i + 1 < n_p else 0
-            rix, riy = points[a, i, 0], points[a, i, 1]
+            rix, riy = arc_a[0, i, 0], arc_a[0, i, 1]
             if (rix - xb) ** 2 + (riy - yb) ** 2 >= s_a2:  # beyond s_a: no partner can overlap
                 continue
-            n_j = partners_in_window(points, rix, riy, b, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
+            n_j = partners_in_window(arc_b, rix, riy, 0, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
                                      inv_rb, tol)
             if n_j < 0:
-                if not placed[b]:  # the arc facing the point can reach past the window
-                    place_grain(pos, angle, radius, b, table_c, table_s, points)
-                    placed[b] = 1
-                n_j = partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
+                if not whole_b:  # the arc facing the point can reach past the window
+                    place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+                    whole_b = True
+                n_j = partners_on_arc(arc_b, rix, riy, 0, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
                                       inv_ra, inv_rb, tol)
             if n_j == 0:
                 continue
-            nix, niy = chord_normal(points, a, i, xa, ya)
+            nix, niy = chord_normal(arc_a, 0, i, xa, ya)
             tix, tiy = -niy, nix
             vix, viy = point_velocity(vel, spin, a, rix - xa, riy - ya)
             m = 0
@@ -448,9 +495,9 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
             vt_sum = 0.0
             for p in range(n_j):
                 j = buf_j[p]
-                rjx, rjy = points[b, j, 0], points[b, j, 1]
+                rjx, rjy = arc_b[0, j, 0], arc_b[0, j, 1]
                 if normal_pair[j] != c:  # B's point j is the partner of several points of A
-                    normal_b[j, 0], normal_b[j, 1] = chord_normal(points, b, j, xb, yb)
+                    normal_b[j, 0], normal_b[j, 1] = chord_normal(arc_b, 0, j, xb, yb)
                     normal_pair[j] = c
                 njx, njy = normal_b[j, 0], normal_b[j, 1]
                 dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
@@ -458,7 +505,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
                     continue
                 # dx/ds_A instead of dx: the scale cancels in every weighted mean and
                 # keeps alpha clear of underflow at large exponents
-                al = (abs(nix * njx + niy * njy) * dx / ds_a) ** q
+                al = weight_power(abs(nix * njx + niy * njy) * dx / ds_a, q)
                 if al <= 0.0:
                     continue
                 vjx, vjy = point_velocity(vel, spin, b, rjx - xb, rjy - yb)

@@ -29,8 +29,9 @@ def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
     (angle addition), one cos/sin pair per call instead of one per point.
 
     The pair kernel places the arcs of a pair's grains that it reads (a grain's whole circle
-    is 7x the points a contact reads at Np = 90); the wall kernel places whole grains, once
-    a step (their `placed` flags). A separate pass over every grain's points, owned and halo,
+    is 7x the points a contact reads at Np = 90), for each pair, into scratch rows of its own
+    (place_arc_at; in the grains' rows each arc missed the cache); the wall kernel places
+    whole grains into their rows, once a step (their `placed` flags). A separate pass over every grain's points, owned and halo,
     was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which share the
     memory bus. The kernels test the flags themselves: behind the test in an inlined helper,
     numba kept reference counting of the arrays on every call (8% of the pair kernel)."""
@@ -41,16 +42,22 @@ def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
 def place_arc_turned(pos, c, s, a, ck, sk, points, lo, hi):
     """place_arc with the grain's turn (c, s) = R_a (cos, sin)(angle_a) given (the pair kernel
     computes it once per grain and step, not once per arc)."""
+    place_arc_at(pos[a, 0], pos[a, 1], c, s, ck, sk, points, a, lo, hi)
+
+
+@njit(inline="always")
+def place_arc_at(x, y, c, s, ck, sk, points, row, lo, hi):
+    """place_arc_turned of a grain centred at (x, y) into points[row]: the pair kernel places
+    a pair's arcs into scratch rows of its own (the same values, so the same bits)."""
     n_p = points.shape[1]
     count = min(hi - lo + 1, n_p)
     lo = lo % n_p
-    x, y = pos[a, 0], pos[a, 1]
     for k in range(lo, min(lo + count, n_p)):  # then the part past index Np - 1, from 0
-        points[a, k, 0] = x + (c * ck[k] - s * sk[k])
-        points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+        points[row, k, 0] = x + (c * ck[k] - s * sk[k])
+        points[row, k, 1] = y + (s * ck[k] + c * sk[k])
     for k in range(lo + count - n_p):
-        points[a, k, 0] = x + (c * ck[k] - s * sk[k])
-        points[a, k, 1] = y + (s * ck[k] + c * sk[k])
+        points[row, k, 0] = x + (c * ck[k] - s * sk[k])
+        points[row, k, 1] = y + (s * ck[k] + c * sk[k])
 
 
 @njit(inline="always")
