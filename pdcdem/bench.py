@@ -94,8 +94,8 @@ CHECK_T, CHECK_RESOLUTION = 2.45, 0.10
 CHECK_SAME_LAW = ("contact.slip_reset=force", "time.integrator=semi_implicit_euler")
 CHECK_SAME = 0.01
 # the floor of one DCDEM point pair (dcdem_pair_forces' inner loops): flops of the distance
-# test, the partner's chord normal (a sqrt and a division), the symmetric overlap, alpha (a
-# pow), the point velocities, the normal and tangential forces with the Coulomb cap and the
+# test, the partner's chord normal (a sqrt and a division), the symmetric overlap, alpha (x^4
+# by fused multiply-adds), the point velocities, the normal and tangential forces with the Coulomb cap and the
 # ledger's weighted terms; bytes read and written (partner point and its two neighbours, five
 # per-partner scratch values written and read back), all from L1 at these sizes
 PAIR_FLOPS, PAIR_BYTES = 100, 130
@@ -1370,8 +1370,8 @@ def dcdem_costs(run: dict, f: _Find) -> list[str]:
             "and for a partner within the candidate radius a bound on its overlap, so that chord normals are "
             "computed for the point pairs evaluated, not for all those found), the recall of its spring (a "
             "linear scan of the grain's springs: `recall slot reads` per step) and its store, and per pair the "
-            "weighted sums, the springs' share-out and the energy terms. The point-pair loop itself (the floor, "
-            "with a `pow` per pair) is a minor part wherever the floor share is small: DCDEM's cost is then per "
+            "weighted sums, the springs' share-out and the energy terms. The point-pair loop itself (the floor) "
+            "is a minor part wherever the floor share is small: DCDEM's cost is then per "
             "pair and per point, not per point pair."]
     return out
 
