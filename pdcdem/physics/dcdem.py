@@ -332,17 +332,17 @@ def pair_forces_of(rows, surface, lists, law, old, new, dt, sums):
     calls the kernel with arrays, each array of a bundle given to a compiled call costing it a
     reference counted each way)."""
     dcdem_pair_forces(rows.n_own, rows.pos, rows.vel, rows.angle, rows.spin, rows.radius, rows.mass, rows.gid,
-                      rows.vel_jump, surface.points, surface.table_c, surface.table_s, surface.placed,
-                      surface.weight_exponent, surface.measure, surface.candidate, lists.owner, lists.index,
-                      lists.touching, law, old.count, old.partner, old.point, old.xi, old.weight, new.count,
-                      new.partner, new.point, new.xi, new.weight, sums.force, sums.torque, sums.contact_points,
-                      sums.point_force, sums.point_alpha, sums.wall_force, sums.wall_sum, sums.stats, sums.energy,
-                      sums.contact_log, sums.contact_count, dt)
+                      rows.vel_jump, surface.table_c, surface.table_s, surface.weight_exponent, surface.measure,
+                      surface.candidate, lists.owner, lists.index, lists.touching, law, old.count, old.partner,
+                      old.point, old.xi, old.weight, new.count, new.partner, new.point, new.xi, new.weight,
+                      sums.force, sums.torque, sums.contact_points, sums.point_force, sums.point_alpha,
+                      sums.wall_force, sums.wall_sum, sums.stats, sums.energy, sums.contact_log, sums.contact_count,
+                      dt)
 
 
 @njit(cache=True)
-def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump, points, table_c, table_s, placed, q,
-                      measure, candidate, nbr_owner, nbr_index, touching, law, old_count, old_partner, old_point,
+def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump, table_c, table_s, q, measure,
+                      candidate, nbr_owner, nbr_index, touching, law, old_count, old_partner, old_point,
                       old_xi, old_weight, n_count, n_partner, n_point, n_xi, n_weight, force, torque, contact_points,
                       point_force, point_alpha, wall_force, wall_sum, stats, energy, contact_log, contact_count, dt):
     """Add the DCDEM pair forces on each owned grain, after emptying the step's outputs
@@ -361,7 +361,7 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
                 contact_log, contact_count)
     begin_step(new, sums)
     dt_hist = dt
-    n_p = points.shape[1]
+    n_p = len(table_c)  # (the point table: one entry per surface point)
     record = point_force.shape[0] > 0
     log = sums.contact_log.shape[0] > 0  # the contact log (stress, contact output) only at steps that record it
     # per-point scratch for the partners j of the current point i

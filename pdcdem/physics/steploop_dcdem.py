@@ -13,8 +13,8 @@ from .walls import dcdem_wall_forces
 
 @njit(inline="always")
 def dcdem_call(args, old, new, dt, force, torque, out):
-    """dcdem.dcdem_forces: the loop's force call, on arrays (as steploop.dem_call)."""
-    args[1][3][:] = 0  # Surface.placed: no point is placed at the start of a step
+    """dcdem.dcdem_forces: the loop's force call, on arrays (as steploop.dem_call). (The pair
+    kernel places its arcs in scratch of its own: only the wall kernel reads Surface.placed.)"""
     pair_forces_of(Rows(*args[0]), Surface(*args[1]), Lists(*args[2]), law_of(args[3]), History(*old), History(*new),
                    dt, sums_of(force, torque, out))
 
@@ -22,7 +22,7 @@ def dcdem_call(args, old, new, dt, force, torque, out):
 @njit(inline="always")
 def dcdem_walls_call(args, old, new, dt, force, torque, out):
     """dcdem.dcdem_forces_walls, the pair forces on arrays."""
-    args[1][3][:] = 0
+    args[1][3][:] = 0  # Surface.placed: the wall kernel has placed no grain's points this step
     rows, surface, walls, law = Rows(*args[0]), Surface(*args[1]), Walls(*args[3]), law_of(args[4])
     old, new, sums = History(*old), History(*new), sums_of(force, torque, out)
     pair_forces_of(rows, surface, Lists(*args[2]), law, old, new, dt, sums)

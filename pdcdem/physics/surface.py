@@ -31,24 +31,20 @@ def place_arc(pos, angle, radius, a, ck, sk, points, lo, hi):
     The pair kernel places the arcs of a pair's grains that it reads (a grain's whole circle
     is 7x the points a contact reads at Np = 90), for each pair, into scratch rows of its own
     (place_arc_at; in the grains' rows each arc missed the cache); the wall kernel places
-    whole grains into their rows, once a step (their `placed` flags). A separate pass over every grain's points, owned and halo,
-    was a third of a DCDEM step at 57k grains and does not scale on 2 ranks, which share the
-    memory bus. The kernels test the flags themselves: behind the test in an inlined helper,
-    numba kept reference counting of the arrays on every call (8% of the pair kernel)."""
-    place_arc_turned(pos, radius[a] * math.cos(angle[a]), radius[a] * math.sin(angle[a]), a, ck, sk, points, lo, hi)
-
-
-@njit(inline="always")
-def place_arc_turned(pos, c, s, a, ck, sk, points, lo, hi):
-    """place_arc with the grain's turn (c, s) = R_a (cos, sin)(angle_a) given (the pair kernel
-    computes it once per grain and step, not once per arc)."""
-    place_arc_at(pos[a, 0], pos[a, 1], c, s, ck, sk, points, a, lo, hi)
+    whole grains into their rows, once a step (their `placed` flags). A separate pass over
+    every grain's points, owned and halo, was a third of a DCDEM step at 57k grains and does
+    not scale on 2 ranks, which share the memory bus. The kernels test the flags themselves:
+    behind the test in an inlined helper, numba kept reference counting of the arrays on every
+    call (8% of the pair kernel)."""
+    place_arc_at(pos[a, 0], pos[a, 1], radius[a] * math.cos(angle[a]), radius[a] * math.sin(angle[a]), ck, sk,
+                 points, a, lo, hi)
 
 
 @njit(inline="always")
 def place_arc_at(x, y, c, s, ck, sk, points, row, lo, hi):
-    """place_arc_turned of a grain centred at (x, y) into points[row]: the pair kernel places
-    a pair's arcs into scratch rows of its own (the same values, so the same bits)."""
+    """place_arc of a grain centred at (x, y) with its turn (c, s) = R (cos, sin)(angle) given,
+    into points[row]: the pair kernel computes the turn once per grain and step, and places a
+    pair's arcs into scratch rows of its own (the same values, so the same bits)."""
     n_p = points.shape[1]
     count = min(hi - lo + 1, n_p)
     lo = lo % n_p
