@@ -300,3 +300,43 @@ def test_migration_in_place_keeps_every_row_and_moves_few(n_leave, n_arrive):
     shrunk = out.replaced(np.arange(len(out) - 5, len(out)), rows(np.zeros(0, np.int64)))
     grown = shrunk.replaced(np.zeros(0, np.int64), rows(np.arange(200, 205)))
     assert np.shares_memory(grown.h_xi, shrunk.h_xi) and len(grown) == len(out)
+
+
+@pytest.mark.parametrize("box", [LE, Box(1.0, 1.0, False, "lees_edwards", shear_rate=2.0)])
+def test_linked_build_gives_the_general_paths_arrays(box):
+    """exchange_halo + assemble_linked (one kernel) make the halo plan, assembled rows and
+    lists of build_halo + Assembled.around + neighbour_lists, to the bit (a one-rank ring:
+    its seam links send to itself)."""
+    from pdcdem.physics.neighbours import entry_owners, neighbour_lists
+    from pdcdem.state import Assembled
+    rng = np.random.default_rng(3)
+    pos, vel = rng.uniform([0.0, 0.0], [1.0, 1.0], (300, 2)), rng.normal(0.0, 0.1, (300, 2))
+    t, margin, cell = 0.15, 0.004, 0.05
+
+    def grains():
+        g = _grains(pos, vel)
+        g.radius[:] = np.linspace(0.008, 0.012, 300)
+        g.angle[:] = np.linspace(0.0, 1.0, 300)
+        return g
+
+    s = Strips(MPI.COMM_SELF, box, cell)
+    g0 = grains()
+    plan0, halo, ref = s.build_halo(g0, t)
+    asm0 = Assembled.around(g0, halo)
+    start0, index0 = neighbour_lists(np.concatenate([g0.pos_ref, ref]), asm0.radius, asm0.gid, len(g0), len(asm0),
+                                     margin, cell)
+    g1 = grains()
+    plan1, received = s.exchange_halo(g1, t)
+    asm1, (start1, index1, owner1) = s.assemble_linked(g1, plan1, received, margin, cell)
+    assert len(asm0.gid) > len(g0) + 20  # seam copies and x images
+    for f in ("gid", "pos", "vel", "angle", "spin", "radius", "mass"):
+        assert getattr(asm0, f).tobytes() == getattr(asm1, f).tobytes(), f
+        assert np.shares_memory(getattr(g1, f), getattr(asm1, f))
+    assert start0.tobytes() == start1.tobytes() and index0.tobytes() == index1.tobytes()
+    assert owner1.tobytes() == entry_owners(start0).tobytes()
+    for f in ("image_src", "image_shift", "vel_jump"):
+        assert getattr(plan0, f).tobytes() == getattr(plan1, f).tobytes(), f
+    assert plan0.n_halo == plan1.n_halo and plan0.one_peer == plan1.one_peer
+    s.refresh_halo(plan0, asm0, t + 0.01)
+    s.refresh_halo(plan1, asm1, t + 0.01)
+    assert asm0.pos.tobytes() == asm1.pos.tobytes() and asm0.vel.tobytes() == asm1.vel.tobytes()

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from ..physics.integrate import kick_factors
-from ..physics.neighbours import entry_owners, max_displacement, neighbour_lists, sheared_displacement, spatial_order
+from ..physics.neighbours import entry_owners, max_displacement, sheared_displacement, spatial_order
 from ..state import Assembled
 
 # default Verlet skin, in units of the smallest radius: fewer rebuilds against longer lists
@@ -187,11 +187,17 @@ class NeighbourSchedule:
         sim.strips.x_margin = self.x_margin
         alone = sim.strips.alone and len(g)
         t0 = time.perf_counter()
+        lists = None
         if alone:  # halo, assembled rows and lists in one kernel
             sim.plan, sim.asm, lists = sim.strips.build_alone(g, self.t_build, sim.margin + self.skin,
                                                               sim.reach + self.skin)
-        else:
-            sim.plan, halo, halo_ref = sim.strips.build_halo(g, self.t_build)
+        elif len(g):  # the halo's exchange, then the same in one kernel
+            sim.plan, received = sim.strips.exchange_halo(g, self.t_build)
+            t0 = time.perf_counter()
+            sim.asm, lists = sim.strips.assemble_linked(g, sim.plan, received, sim.margin + self.skin,
+                                                        sim.reach + self.skin)
+        else:  # no grains here: the halo (its exchange is collective), no lists
+            sim.plan, halo, _ = sim.strips.build_halo(g, self.t_build)
             t0 = time.perf_counter()
             sim.asm = Assembled.around(g, halo)
         # the rows are fixed until the next build: the kicks' h/m and h/J per grain now
@@ -202,13 +208,8 @@ class NeighbourSchedule:
             sim.wall_near = wall_candidates(g.pos_ref, g.radius, sim.walls, self.skin)
             if sim.boundary is not None:  # not the wall grains on the wall lines
                 sim.wall_near = sim.boundary.is_free(sim.wall_near, g.mass)
-        sim.lists = None
-        if alone:
-            sim.lists = (*lists, np.empty(len(lists[1]), np.int64))  # pair_lists' (start, index, owner, touching)
-        elif len(g):
-            ref = np.concatenate([g.pos_ref, halo_ref])
-            sim.lists = pair_lists(neighbour_lists(ref, sim.asm.radius, sim.asm.gid, len(g), len(sim.asm),
-                                                   sim.margin + self.skin, sim.reach + self.skin))
+        # pair_lists' (start, index, owner, touching)
+        sim.lists = None if lists is None else (*lists, np.empty(len(lists[1]), np.int64))
         self.rebuilds += 1
         sim.timers["neighbours"] += time.perf_counter() - t0
 

@@ -153,3 +153,40 @@ def strip_of(y, edges):
                 hi = mid
         out[k] = min(max(lo - 1, 0), last)
     return out
+
+
+@njit(cache=True)
+def reduce_gathered(every, n_sum, n, out, bins, summed):
+    """The guard's reduction of the rows every rank contributed (one per rank, in rank order):
+    out[:n_sum] their sums, out[n_sum:n] their maxima, and `summed` the exact sum of the
+    integer bins whose bits ride in columns n.. (`bins` those columns seen as int64). One call
+    instead of numpy's five: after the step's kernels the interpreter runs cache-cold, and each
+    numpy call then cost ~15 us a step. The same bits as numpy's every[:, :n_sum].sum(axis=0)
+    (which starts from +0.0) and every[:, n_sum:n].max(axis=0) (a NaN wins; of equal values,
+    the later rank's, so -0.0 after 0.0 gives -0.0)."""
+    size = every.shape[0]
+    for j in range(n_sum):
+        s = 0.0
+        for r in range(size):
+            s += every[r, j]
+        out[j] = s
+    for j in range(n_sum, n):
+        m = every[0, j]
+        for r in range(1, size):
+            x = every[r, j]
+            if not (m > x or m != m):
+                m = x
+        out[j] = m
+    for j in range(bins.shape[1]):
+        t = 0
+        for r in range(size):
+            t += bins[r, j]
+        summed[j] = t
+
+
+@njit(cache=True)
+def unpack_with_images(rows, row0, src, shift, image_row0, pos, vel, angle, spin):
+    """unpack_state(rows, row0, ...) then copy_images(src, shift, image_row0, ...) in one call
+    (the refresh of a strip whose copies come from one peer rank)."""
+    unpack_state(rows, row0, pos, vel, angle, spin)
+    copy_images(src, shift, image_row0, pos, vel, angle, spin)

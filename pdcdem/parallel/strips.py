@@ -23,10 +23,10 @@ import numpy as np
 from mpi4py import MPI
 
 from ..physics.ledger import EN_SEAM_FOLD, EN_SEAM_FOLD_TOP, accumulator, seam_fold_energy
-from ..physics.neighbours import build_alone, wrap_x_count
+from ..physics.neighbours import build_alone, build_linked, wrap_x_count
 from ..state import HALO, Assembled, Grains, Halo
-from .rows import (STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, seam_wrap, strip_of, unpack_state,
-                   x_images)
+from .rows import (STATE_WIDTH, STATIC_WIDTH, copy_images, pack_state, pack_static, reduce_gathered, seam_wrap, strip_of,
+                   unpack_state, unpack_with_images, x_images)
 
 
 class DecompositionError(ValueError):
@@ -118,6 +118,7 @@ class Strips:
         self.halo_seconds = 0.0     # building and exchanging the halo
         self.migrate_seconds = 0.0  # migration and load balance
         self.wait_seconds = 0.0     # of those two, blocked in MPI (messages, the peer's progress)
+        self._gathered = {}  # guard_reduction's buffers, by (buffer length, bins)
 
     # ---- geometry
     def set_edges(self, edges: np.ndarray):
@@ -257,9 +258,13 @@ class Strips:
     def _migrate_to_neighbours(self, g, dest, leave) -> np.ndarray:
         width = g.width(skip=_PLACED)
         near = self._neighbours()
-        far = np.setdiff1d(dest[leave], near)
-        if len(far):
-            a = leave[np.isin(dest[leave], far)][0]
+        # (a comparison per neighbour: np.setdiff1d and np.isin cost ~0.1 ms a build each)
+        to = dest[leave]
+        stray = np.ones(len(to), bool)
+        for r in near:
+            stray &= to != r
+        if stray.any():
+            a = leave[np.argmax(stray)]
             # one rank only sees this: not a DecompositionError (refused on every rank alike),
             # so the command line ends all ranks (MPI Abort) instead of waiting for this one
             raise StripError(
@@ -268,7 +273,7 @@ class Strips:
                 "neighbour strips, in one step: the state is broken (lower dt or check the input)")
         requests = []
         for r in near:
-            send = g.pack(leave[dest[leave] == r], skip=_PLACED)
+            send = g.pack(leave[to == r], skip=_PLACED)
             requests.append(self.comm.Isend(send, dest=r, tag=_MIGRATE_TAG))
         parts, t0 = [], MPI.Wtime()
         for r in near:
@@ -321,6 +326,37 @@ class Strips:
         halo = Halo(g.n_points, g.slots, len(gid), gid=gid, radius=radius, mass=mass)
         self.halo_seconds += MPI.Wtime() - t0
         return plan, halo, ref
+
+    def exchange_halo(self, g: Grains, t_build: float) -> tuple["HaloPlan", np.ndarray]:
+        """build_halo's exchange alone (a strip with links): the plan of its sends and
+        receives and the static rows received, for `assemble_linked`."""
+        t0 = MPI.Wtime()
+        plan = HaloPlan(t_build, box=self.box)
+        received = self._build_y(g, plan)
+        self.halo_seconds += MPI.Wtime() - t0
+        return plan, received
+
+    def assemble_linked(self, g: Grains, plan: "HaloPlan", received: np.ndarray, margin: float, cell_min: float):
+        """The rest of a list build of a strip with links and grains, in one kernel
+        (physics/neighbours.build_linked): the x images, the assembled rows (the owned grains'
+        fields rebound to views of them) and the neighbour lists (margin, cell_min as
+        neighbour_lists takes them); the same arrays as build_halo, Assembled.around and
+        neighbour_lists. Returns (asm, (start, index, owner))."""
+        t0 = MPI.Wtime()
+        jump = self._seam_jumps(plan, len(g), len(received))
+        src, shift, *rows, start, index, owner = build_linked(
+            g.gid, g.pos, g.vel, g.angle, g.spin, g.radius, g.mass, g.pos_ref, received, self.box.periodic_x,
+            self.box.length_x, self.image_reach, margin, cell_min)
+        if self.box.periodic_x:
+            plan.image_src, plan.image_shift = src, shift
+            jump = np.concatenate([jump, np.concatenate([np.zeros(len(g)), jump])[src]])
+        plan.n_halo = len(received) + len(src)
+        plan.vel_jump = jump
+        asm = Assembled(len(g), *rows, np.empty((len(rows[0]), g.n_points, 2)))
+        for f in HALO:  # the owned grains' fields become views of the assembled rows
+            setattr(g, f, getattr(asm, f)[:len(g)])
+        self.halo_seconds += MPI.Wtime() - t0
+        return asm, (start, index, owner)
 
     @property
     def alone(self) -> bool:
@@ -449,6 +485,11 @@ class Strips:
             send = _joined(plan.sends, lambda s: s[1] == peer, 5)
             recv = _joined(plan.recvs, lambda r: r[1] == peer, 3)
             messages.append((peer, send, recv))
+        # one peer sends every copy (its message's rows are the received rows in order, from
+        # the first): the refresh's one Sendrecv (_refresh_one_peer)
+        if len(messages) == 1 and plan.recvs and all(source == messages[0][0] for _, source, _, _ in plan.recvs) \
+                and all(dest == messages[0][0] for _, dest, *_ in plan.sends):
+            plan.one_peer = plan.recvs[0][2]
         return messages
 
     def _sources(self):
@@ -466,22 +507,42 @@ class Strips:
         non-blocking exchange of state rows with each neighbour rank (one message each way,
         both links of a ring of two ranks in it)."""
         t0 = MPI.Wtime()
-        if plan.sends or plan.recvs:  # none on one rank with walls: x images only
-            self._refresh_strips(plan, asm, t)
-        copy_images(plan.image_src, plan.image_shift, len(asm) - len(plan.image_src),
-                    asm.pos, asm.vel, asm.angle, asm.spin)
+        if plan.one_peer is not None:
+            self._refresh_one_peer(plan, asm, t)
+        else:
+            if plan.sends or plan.recvs:  # none on one rank with walls: x images only
+                self._refresh_strips(plan, asm, t)
+            copy_images(plan.image_src, plan.image_shift, len(asm) - len(plan.image_src),
+                        asm.pos, asm.vel, asm.angle, asm.spin)
         self.halo_seconds += MPI.Wtime() - t0
 
-    def _refresh_strips(self, plan: "HaloPlan", asm, t: float):
-        """The copies from the neighbour strips (and through a one-rank ring's seam, from this
-        strip itself): one non-blocking exchange with each neighbour rank (plan.messages)."""
+    def _pack_sends(self, plan: "HaloPlan", asm, t: float) -> dict:
         sent = {}
-        # the receives first: a message that arrives before its receive is posted is copied twice
-        requests = [self.comm.Irecv(recv, source=peer, tag=_REFRESH_TAG) for peer, _, recv in plan.messages]
         for direction, dest, seam, sel, wrap, buf in plan.sends:
             dx, dy, du = self._seam_move(direction, t, plan.t_build, plan.box) if seam else (0.0, 0.0, 0.0)
             pack_state(sel, wrap, asm.pos, asm.vel, asm.angle, asm.spin, buf, dx, dy, du, seam)
             sent[direction] = buf
+        return sent
+
+    def _refresh_one_peer(self, plan: "HaloPlan", asm, t: float):
+        """The refresh of a strip whose copies all come from one other rank (two ranks, or
+        the end strips of a chain): one Sendrecv instead of an Irecv, an Isend and a Waitall,
+        and the received rows and the x images unpacked in one call. After the step's kernels
+        the interpreter and MPI run cache-cold, so each call saved is ~10-20 us a step."""
+        self._pack_sends(plan, asm, t)
+        peer, send, recv = plan.messages[0]
+        t1 = MPI.Wtime()
+        self.comm.Sendrecv(send, peer, _REFRESH_TAG, recv, peer, _REFRESH_TAG)
+        self.wait_seconds += MPI.Wtime() - t1
+        unpack_with_images(recv, plan.one_peer, plan.image_src, plan.image_shift, len(asm) - len(plan.image_src),
+                           asm.pos, asm.vel, asm.angle, asm.spin)
+
+    def _refresh_strips(self, plan: "HaloPlan", asm, t: float):
+        """The copies from the neighbour strips (and through a one-rank ring's seam, from this
+        strip itself): one non-blocking exchange with each neighbour rank (plan.messages)."""
+        # the receives first: a message that arrives before its receive is posted is copied twice
+        requests = [self.comm.Irecv(recv, source=peer, tag=_REFRESH_TAG) for peer, _, recv in plan.messages]
+        sent = self._pack_sends(plan, asm, t)
         requests += [self.comm.Isend(send, dest=peer, tag=_REFRESH_TAG) for peer, send, _ in plan.messages]
         t1 = MPI.Wtime()
         MPI.Request.Waitall(requests)
@@ -511,18 +572,26 @@ class Strips:
         order: the same bits on every rank), buf[n_sum:] maxed. An Allgather of one short
         buffer. One rank: the buffer itself (the caller owns it). With `bins` (integer bins,
         as exact_sum's: the fixed walls' sums) their exact sum rides in the same message and
-        (reduced buf, summed bins) is returned."""
+        (reduced buf, summed bins) is returned. The arrays returned are this call's buffers,
+        reused by the next call of the same sizes (as one rank's are the caller's own): a
+        step reads them before the next step's reduction."""
         if self.size == 1:
             return buf if bins is None else (buf, bins.copy())
         n = len(buf)
-        if bins is not None:  # the integers' bits travel as doubles and are summed as integers
-            buf = np.concatenate([buf, np.ascontiguousarray(bins, np.int64).ravel().view(np.float64)])
-        every = np.empty((self.size, len(buf)))
-        self.comm.Allgather(buf, every)
-        reduced = np.concatenate([every[:, :n_sum].sum(axis=0), every[:, n_sum:n].max(axis=0)])
+        n_bins = 0 if bins is None else bins.size
+        key = (n, n_bins)
+        if key not in self._gathered:  # the integers' bits travel as doubles and are summed as integers
+            send = np.empty(n + n_bins)
+            every = np.empty((self.size, n + n_bins))
+            self._gathered[key] = (send, every, every[:, n:].view(np.int64), np.empty(n), np.empty(n_bins, np.int64))
+        send, every, every_bins, reduced, summed = self._gathered[key]
+        send[:n] = buf
+        if bins is not None:
+            send[n:] = np.ascontiguousarray(bins, np.int64).ravel().view(np.float64)
+        self.comm.Allgather(send, every)
+        reduce_gathered(every, n_sum, n, reduced, every_bins, summed)
         if bins is None:
             return reduced
-        summed = np.ascontiguousarray(every[:, n:]).view(np.int64).sum(axis=0)
         return reduced, summed.reshape(bins.shape)
 
     def exact_sum(self, bins: np.ndarray) -> np.ndarray:
@@ -607,6 +676,9 @@ class HaloPlan:
     # (peer rank, send array, receive array): the refresh's one message each way per peer,
     # whose arrays the sends' and recvs' state buffers are views of (Strips._peer_messages)
     messages: list = dataclasses.field(default_factory=list)
+    # the first assembled row of the copies if one peer rank sends them all (its message then
+    # fills the rows from there in order), else None
+    one_peer: int | None = None
 
 
 def _joined(links: list, wanted, at: int) -> np.ndarray:
