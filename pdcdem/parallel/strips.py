@@ -503,9 +503,9 @@ class Strips:
     def refresh_halo(self, plan: "HaloPlan", asm, t: float):
         """Write the current state of every halo copy into its row of `asm` (forward
         communication): the same send lists as at the build, the Lees-Edwards copies at the
-        current dX(t) and with the velocity jump, then the periodic x images. One
-        non-blocking exchange of state rows with each neighbour rank (one message each way,
-        both links of a ring of two ranks in it)."""
+        current dX(t) and with the velocity jump, then the periodic x images. One exchange
+        of state rows with each neighbour rank (one message each way, both links of a ring of
+        two ranks in it): a Sendrecv where one peer rank sends every copy, else non-blocking."""
         t0 = MPI.Wtime()
         if plan.one_peer is not None:
             self._refresh_one_peer(plan, asm, t)
@@ -517,6 +517,8 @@ class Strips:
         self.halo_seconds += MPI.Wtime() - t0
 
     def _pack_sends(self, plan: "HaloPlan", asm, t: float) -> dict:
+        """Pack the state rows of every link (the Lees-Edwards ones moved to dX(t)) into
+        their buffers; returns them by direction."""
         sent = {}
         for direction, dest, seam, sel, wrap, buf in plan.sends:
             dx, dy, du = self._seam_move(direction, t, plan.t_build, plan.box) if seam else (0.0, 0.0, 0.0)
