@@ -173,14 +173,38 @@ def partners_on_arc(points, rix, riy, b, xb, yb, r_b, angle_b, reach, out, measu
 
 @njit(inline="always")
 def half_arc_bound(r_self, dist, r_reach):
-    """An upper bound of half_arc (same -1 when none) that avoids the acos on small arcs:
-    2 tan(psi / 2) >= psi, from cos psi alone; the acos where that bound is loose."""
-    c = (r_self * r_self + dist * dist - r_reach * r_reach) / (2.0 * r_self * dist)
-    if c >= 1.0:
+    """An upper bound of half_arc (-1 when none) that avoids the acos on small arcs:
+    2 tan(psi / 2) = 2 sqrt((1 - cos psi) / (1 + cos psi)) >= psi, with cos psi = u / v as one
+    quotient (u, v the law of cosines' terms; -1 only where u >= v, so never where half_arc
+    has an arc); the acos where that bound is loose. The factor 1 + 1e-12 covers the
+    round-off of either form."""
+    u = r_self * r_self + dist * dist - r_reach * r_reach
+    v = 2.0 * r_self * dist
+    if u >= v:
         return -1.0
-    if c > 0.5:
-        return 2.0 * math.sqrt((1.0 - c) / (1.0 + c)) * (1.0 + 1e-12)
-    return math.acos(max(c, -1.0)) * (1.0 + 1e-12) + 1e-12
+    if 2.0 * u > v:
+        return 2.0 * math.sqrt((v - u) / (v + u)) * (1.0 + 1e-12)
+    return math.acos(max(u / v, -1.0)) * (1.0 + 1e-12) + 1e-12
+
+
+@njit(inline="always")
+def arc_within(phi, psi, angle, n_p):
+    """The points of a grain at `angle` that lie within psi of the world direction phi: index
+    range [k_lo, k_hi] (mod Np; k_lo > k_hi when none, the whole circle when it spans it).
+    Unlike arc_range it rounds inwards: arc_range's end points lie beyond psi and were placed
+    and tested for nothing (2 of A's 7 points and 4 of B's 9 window points a pair at Np = 90).
+    eps (index units) covers the round-off of k_c and psi / dtheta, which is below 1e-13 for
+    angles to 1e3 rad; the round-off of the points and of phi is inside the tolerance of the
+    radii that psi comes from."""
+    inv_dtheta = n_p * (0.5 / math.pi)
+    k_c = (phi - angle) * inv_dtheta
+    w = psi * inv_dtheta
+    eps = 1e-9 + 16.0 * EPS * (abs(k_c) + w)
+    k_lo = int(math.ceil(k_c - w - eps))
+    k_hi = int(math.floor(k_c + w + eps))
+    if k_hi - k_lo + 1 >= n_p:
+        return 0, n_p - 1
+    return k_lo, k_hi
 
 
 @njit(inline="always")
@@ -234,18 +258,19 @@ def search_ranges(xa, ya, xb, yb, r_a, r_b, angle_a, angle_b, d, reach, measure,
         if psi < 0.0:
             return False, 0, -1, 0, -1, 0.0, 0.0, 0.0
         phi = math.atan2(yb - ya, xb - xa)
-        k_lo, k_hi = arc_range(phi, psi, angle_a, n_p)
+        k_lo, k_hi = arc_within(phi, psi, angle_a, n_p)
         psb = half_arc_bound(r_b, d, s_b)
-        if psb < 0.0:
+        if psb < 0.0 or k_hi < k_lo:
             return False, 0, -1, 0, -1, 0.0, 0.0, 0.0
-        w_lo, w_hi = arc_range(phi + math.pi, psb, angle_b, n_p)
+        w_lo, w_hi = arc_within(phi + math.pi, psb, angle_b, n_p)
+        if w_hi < w_lo:
+            return False, 0, -1, 0, -1, 0.0, 0.0, 0.0
         if w_hi - w_lo + 3 >= n_p:
             w_lo, w_hi = 0, -1
-        else:
-            w_lo, w_hi = w_lo - 1, w_hi + 1
-        # the arcs are rounded out to whole points (psi, psb are upper bounds, the window one
-        # point wider): their end points can lie beyond s_a, s_b, where the kernel skips them
-        # (A's per point, B's by trim_window) before the distances of the window search
+        # the arcs hold the points within psi, psb (upper bounds): a point of A beyond s_a, an
+        # end of B's window beyond s_b is still possible, where the kernel skips it (A's per
+        # point, B's by trim_window) before the distances of the window search. No point
+        # within s_a, or none within s_b: no point pair of the two overlaps.
         return True, k_lo, k_hi, w_lo, w_hi, tol, s_a * s_a, s_b * s_b
     else:
         # only the arc of A within R_B + reach of B's centre can find partners
