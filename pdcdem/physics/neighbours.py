@@ -11,7 +11,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..parallel.rows import x_images
+from ..parallel.rows import STATIC_WIDTH, x_images
 
 
 @njit(cache=True)
@@ -175,38 +175,19 @@ def build_alone(gid, pos, vel, angle, spin, radius, mass, pos_ref, periodic, len
     NeighbourSchedule.build), whose dozens of numpy calls were most of a build at 357 grains.
     Returns (image_src, image_shift, assembled gid, pos, vel, angle, spin, radius, mass,
     start, index, owner)."""
-    n = len(gid)
-    if periodic:
-        src, shift, i_gid, i_radius, i_mass, i_ref = x_images(gid, radius, mass, pos_ref, np.empty(0, np.int64),
-                                                              np.empty(0), np.empty(0), np.empty((0, 2)), length_x,
-                                                              image_reach)
-    else:
-        src, shift, i_gid = np.empty(0, np.int64), np.empty(0), np.empty(0, np.int64)
-        i_radius, i_mass, i_ref = np.empty(0), np.empty(0), np.empty((0, 2))
-    n_all = n + len(src)
-    a_gid = np.empty(n_all, np.int64)
-    a_radius, a_mass, a_angle, a_spin = np.empty(n_all), np.empty(n_all), np.zeros(n_all), np.zeros(n_all)
-    a_pos, a_vel, ref = np.zeros((n_all, 2)), np.zeros((n_all, 2)), np.empty((n_all, 2))
-    for a in range(n):
-        a_gid[a], a_radius[a], a_mass[a], a_angle[a], a_spin[a] = gid[a], radius[a], mass[a], angle[a], spin[a]
-        for k in range(2):
-            a_pos[a, k], a_vel[a, k], ref[a, k] = pos[a, k], vel[a, k], pos_ref[a, k]
-    for i in range(len(src)):
-        a = n + i
-        a_gid[a], a_radius[a], a_mass[a] = i_gid[i], i_radius[i], i_mass[i]
-        ref[a, 0], ref[a, 1] = i_ref[i, 0], i_ref[i, 1]
-    start, index = neighbour_lists(ref, a_radius, a_gid, n, n_all, margin, cell_min)
-    return src, shift, a_gid, a_pos, a_vel, a_angle, a_spin, a_radius, a_mass, start, index, entry_owners(start)
+    return build_linked(gid, pos, vel, angle, spin, radius, mass, pos_ref, np.empty((0, STATIC_WIDTH)), periodic,
+                        length_x, image_reach, margin, cell_min)
 
 
 @njit(cache=True)
 def build_linked(gid, pos, vel, angle, spin, radius, mass, pos_ref, received, periodic, length_x, image_reach, margin,
                  cell_min):
-    """build_alone for a strip with links: the halo is the static rows received from the
-    neighbour strips (rows.pack_static: gid, radius, mass, position at the build) followed by
-    the periodic x images of the owned and received rows. The same arrays as the general path
-    (strips.build_halo, Assembled.around, neighbour_lists, entry_owners), whose concatenations
-    and halo allocations cost ~1 ms of a 2-rank list build at 28k grains a rank. Returns
+    """A list build of a strip with links (build_alone is the one with no rows received): the
+    halo is the static rows received from the neighbour strips (rows.pack_static: gid, radius,
+    mass, position at the build) followed by the periodic x images of the owned and received
+    rows. The same arrays as the general path (strips.build_halo, Assembled.around,
+    neighbour_lists, entry_owners), whose concatenations and halo allocations cost ~1 ms of a
+    2-rank list build at 28k grains a rank. Returns
     (image_src, image_shift, assembled gid, pos, vel, angle, spin, radius, mass, start, index,
     owner); the halo rows' state is zero until the halo refresh."""
     n = len(gid)
