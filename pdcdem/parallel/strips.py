@@ -352,9 +352,7 @@ class Strips:
             jump = np.concatenate([jump, np.concatenate([np.zeros(len(g)), jump])[src]])
         plan.n_halo = len(received) + len(src)
         plan.vel_jump = jump
-        asm = Assembled(len(g), *rows, np.empty((len(rows[0]), g.n_points, 2)))
-        for f in HALO:  # the owned grains' fields become views of the assembled rows
-            setattr(g, f, getattr(asm, f)[:len(g)])
+        asm = _assembled(g, rows)
         self.halo_seconds += MPI.Wtime() - t0
         return asm, (start, index, owner)
 
@@ -388,11 +386,7 @@ class Strips:
         plan.image_src, plan.image_shift = src, shift
         plan.n_halo = len(src)
         plan.vel_jump = np.zeros(len(src))
-        n_all = len(g) + len(src)
-        asm = Assembled(len(g), *rows, np.empty((n_all, g.n_points, 2)))
-        for f in HALO:  # the owned grains' fields become views of the assembled rows
-            setattr(g, f, getattr(asm, f)[:len(g)])
-        return plan, asm
+        return plan, _assembled(g, rows)
 
     def _seam_jumps(self, plan: "HaloPlan", n_own: int, n_received: int) -> np.ndarray:
         """The x velocity each received copy carries beyond its grain's: the Lees-Edwards
@@ -681,6 +675,16 @@ class HaloPlan:
     # the first assembled row of the copies if one peer rank sends them all (its message then
     # fills the rows from there in order), else None
     one_peer: int | None = None
+
+
+def _assembled(g: Grains, rows) -> Assembled:
+    """The assembled rows of a one-kernel build (its gid, pos, vel, angle, spin, radius, mass:
+    owned grains, then halo), with room for their surface points; the owned grains' fields
+    become views of them."""
+    asm = Assembled(len(g), *rows, np.empty((len(rows[0]), g.n_points, 2)))
+    for f in HALO:
+        setattr(g, f, getattr(asm, f)[:len(g)])
+    return asm
 
 
 def _joined(links: list, wanted, at: int) -> np.ndarray:
