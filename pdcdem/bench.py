@@ -71,8 +71,9 @@ CHECK = 1428  # the LAMMPS agreement check
 DENSE_RADIUS, DENSE_FRACTION, DENSE_SHEAR, DENSE_NOISE = 0.02, 0.80, 2.0, 0.05
 DENSE_CANDIDATE = "ds_plus_overlap"
 # grain-steps per dense timed segment: DEM and LAMMPS (5712: 420 steps, 57120: 42), DCDEM
-# (a quarter: its step costs several DEM steps); at least MIN_DENSE_STEPS
-DENSE_WORK = {"dem": 2.4e6, "dcdem": 0.6e6}
+# (half: its step costs several DEM steps; at 57120 grains a quarter, 10 steps, left the
+# 2-rank rows at the mercy of one slow step); at least MIN_DENSE_STEPS
+DENSE_WORK = {"dem": 2.4e6, "dcdem": 1.2e6}
 MIN_DENSE_STEPS = 10
 CHECK_STEPS, CHECK_EVERY, CHECK_EARLY = 40000, 10, 100
 # the LAMMPS agreement check (check_agreement): CHECK_STARTS independent starts per friction
