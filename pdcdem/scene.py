@@ -190,7 +190,9 @@ SCHEMA: tuple[Key, ...] = (
         choices=("spring", "force")),
     Key("contact", "history_slots", OPT_INT, None, "-",
         "Tangential springs kept per grain: one per touching partner (DEM) or per touching surface point and "
-        "partner (DCDEM); default 16 for DEM, dcdem.points within 96-300 for DCDEM; at most 100000.",
+        "partner (DCDEM); default 16 for DEM (equal grains: the most partners they can touch within "
+        "guards.max_overlap_fraction, 6 up to 0.26, plus one per wall), dcdem.points within 96-300 for DCDEM; "
+        "at most 100000.",
         lambda v: _at_least(1)(v) or _at_most(100_000, "a grain's points times its partners stay far below")(v)),
     # --- distributed contacts (docs/model.md 4)
     Key("dcdem", "points", int, 90, "-", "Number of surface points Np per grain (at most 100000).",

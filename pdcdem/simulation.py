@@ -65,6 +65,27 @@ HISTORY_SLOTS = {"dem": 16, "dcdem": 96}
 HISTORY_SLOTS_MAX = 300
 
 
+def dem_partner_bound(overlap_limit: float) -> int | None:
+    """Most grains an equal-sized DEM grain can touch at once while every pair overlaps by at
+    most `overlap_limit` r (guards.max_overlap_fraction), or None if that bound is not below
+    HISTORY_SLOTS["dem"]. Two partners j, k of grain i are at d_ij, d_ik in [(2 - f) r, 2 r]
+    and d_jk >= (2 - f) r; cos of the angle jik, (a^2 + b^2 - c^2) / (2ab), is largest at
+    c = (2 - f) r and (convex or increasing in a and in b) at a corner of the (a, b) box, so
+    consecutive partners around i are at least acos(max corner) apart (60 degrees at f = 0: 6,
+    the hexagonal pack; 53.5 at the default f = 0.2: still 6, up to f = 0.26).
+    A step whose overlaps pass f stops at the guard's overlap check, which comes before its
+    overflow check, so a default of this many slots (plus the wall springs) never overflows
+    where 16 did not. The used slots are then packed closer: at 57120 grains of the dense
+    bench pack the DEM pair kernel alone took 12.5 ms with 8 slots, 14.6 ms with 16 (CPU time,
+    interleaved in one process, load ~1.5-2; 13.4 vs 16.3 beside a memory-bound process)."""
+    if not 0.0 < overlap_limit < 1.0:
+        return None
+    x = 2.0 - overlap_limit  # the closest centres, in units of r
+    cos_max = max(1.0 - x * x / 8.0, 1.0 / x, 0.5)  # corners (2, 2), (2, x), (x, x)
+    n = math.floor(2.0 * math.pi / math.acos(cos_max) + 1e-9)  # (+1e-9: never below the bound)
+    return n if n < HISTORY_SLOTS["dem"] else None
+
+
 @dataclasses.dataclass(frozen=True)
 class TestFault:
     """Test hook: rank `rank` goes bad after the drift of step `step`: kind "nan" makes a
@@ -160,6 +181,11 @@ class Simulation:
         if self.boundary is not None:  # wall grains (rough walls) after the free grains
             pos, vel, radius, mass, inertia, angle, spin = self.boundary.wall_grains(pos, vel, radius, mass, inertia,
                                                                                      angle, spin)
+        if slots is None and not self.dcdem and len(radius) and radius.min() == radius.max():
+            # equal grains: at most dem_partner_bound partners and one spring per wall line
+            bound = dem_partner_bound(float(scene["guards.max_overlap_fraction"]))
+            if bound is not None:
+                self.slots = self.forces.slots = min(HISTORY_SLOTS["dem"], bound + len(self._walls()))
         self.step_count = 0
         self.t = 0.0
         self.n_steps = step_count(scene, self.dt)  # (SceneError if too many to count)

@@ -134,6 +134,45 @@ def test_one_history_slots_key_serves_dem():
         sim.run()
 
 
+def test_equal_grains_bound_their_partners():
+    """dem_partner_bound: n equal partners fit around a grain (evenly, at contact) with
+    every overlap within f r, n + 1 do not even at their farthest; beyond f = 0.26 the
+    bound grows, and from where it would reach 16 there is none."""
+    from pdcdem.simulation import dem_partner_bound
+    for f in (1e-9, 0.05, 0.2, 0.26):
+        n = dem_partner_bound(f)
+        assert n == 6
+        assert 4.0 * math.sin(math.pi / n) >= 2.0 - f > 4.0 * math.sin(math.pi / (n + 1))
+    assert dem_partner_bound(0.3) == 7
+    assert dem_partner_bound(0.99) is None and dem_partner_bound(1.0) is None
+
+
+def test_equal_grains_default_to_fewer_slots_with_the_same_bits():
+    """An equal-grain DEM scene's default slots are its partner bound plus one per wall line
+    (polydisperse scenes and a given contact.history_slots keep theirs), and a dense sheared
+    pack runs bit for bit as with 16 slots."""
+    from mpi4py import MPI as _MPI
+    from pdcdem import bench, scene as _scn
+    from pdcdem.simulation import InitialState, Simulation as _Sim
+    n = bench.DENSE_QUICK
+    pos, vel, radius = bench.dense_lattice(n)
+    dt, _ = bench.warm_schedule(n)
+    sims = {}
+    for given in (None, 16):
+        sets = bench._dense_overrides(n, "dem", None, dt, [f"contact.history_slots={given}"] if given else [])
+        sims[given] = _Sim(_scn.load("lees_edwards_shear", sets), _MPI.COMM_SELF,
+                           initial=InitialState(pos, vel, radius, None, None))
+        sims[given].run(600)
+    assert sims[None].slots == 6 and sims[16].slots == 16
+    a, b = sims[None].grains, sims[16].grains
+    assert a.h_n.max() >= 4  # the lists were well used
+    for f in ("gid", "pos", "vel", "angle", "spin", "force", "torque", "h_n"):
+        assert np.array_equal(getattr(a, f), getattr(b, f)), f
+    dem = ["scene.method=dem", "output.progress=false"]
+    assert _Sim(_scn.load("shear_cell", dem + ["grains.count=100"]), _MPI.COMM_SELF).slots == 8  # two walls
+    assert _Sim(_scn.load("dense_plane_shear", dem), _MPI.COMM_SELF).slots == 16  # +-20% radii
+
+
 def test_retired_keys_say_what_replaced_them():
     import pytest as _pytest
     from pdcdem import scene as _scn

@@ -385,7 +385,15 @@ def limits_text(inp) -> list[str]:
             "- Not modelled: load imbalance (the balance moves the edges to even the work, "
             "`parallel.balance_every`), the energy ledger's exact sums (one more collective on the steps that "
             "write a ledger row), output (collective HDF5 writes, docs/bench.md), and contention of many ranks "
-            "on one node's memory bandwidth."]
+            "on one node's memory bandwidth.",
+            "- Memory, measured on this machine (2 cores that are not SMT siblings, one shared 8 MB L3): a "
+            "compute-bound numba loop runs as fast beside a second one as alone, but a random gather over a 64 MB"
+            " array takes 0.62 s instead of 0.37 s. So what a 2-rank step loses against half a 1-rank step is in "
+            "the parts that wait on memory, the pair kernels: at 57120 dense grains (one process, CPU time, load "
+            "1.5-2.9) the DEM kernel took 14.6 ms with 16 spring slots per grain, 16.3 ms beside a memory-bound "
+            "process, and 12.5 and 13.4 ms with 8 (the used slots in fewer cache lines; equal grains now default "
+            "to their partner bound, docs/model.md §2); the DCDEM Np = 90 kernel 118-120 ms with its 96 slots and "
+            "107-113 with 24, 7-20% slower beside the memory-bound process."]
 
 
 def main(args) -> int:
