@@ -392,8 +392,9 @@ def limits_text(inp) -> list[str]:
             "the parts that wait on memory, the pair kernels: at 57120 dense grains (one process, CPU time, load "
             "1.5-2.9) the DEM kernel took 14.6 ms with 16 spring slots per grain, 16.3 ms beside a memory-bound "
             "process, and 12.5 and 13.4 ms with 8 (the used slots in fewer cache lines; equal grains now default "
-            "to their partner bound, docs/model.md §2); the DCDEM Np = 90 kernel 118-120 ms with its 96 slots and "
-            "107-113 with 24, 7-20% slower beside the memory-bound process."]
+            "to their partner bound, docs/model.md §2: 6 in this periodic pack, 14.3 ms against 14.5 with 8 and "
+            "16.7 with 16 in a later round); the DCDEM Np = 90 kernel 118-120 ms with its 96 slots and 107-113 "
+            "with 24, 7-20% slower beside the memory-bound process."]
 
 
 def main(args) -> int:
