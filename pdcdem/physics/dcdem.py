@@ -430,12 +430,57 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
                + 64.0 * EPS * (1.0 + r_max / r_min) * (4.0 * p_max + 16.0 * r_max))
     n_touch = 0
     done = 0  # the owned grains below it are booked in the ledger's dropped springs (dropped_until)
+    # touch_start[g]: grain g's first entry in touching (the lists hold each grain's pairs together)
+    n_own = rows.n_own
+    touch_start = np.empty(n_own + 1, np.int64)
+    g_next = 0
     for s in range(len(nbr_index)):
         a, b = nbr_owner[s], nbr_index[s]
+        while g_next <= a:
+            touch_start[g_next] = n_touch
+            g_next += 1
         d2 = (pos[b, 0] - pos[a, 0]) ** 2 + (pos[b, 1] - pos[a, 1]) ** 2
         gap_max = radius[a] + radius[b] + gap
         touching[n_touch] = s
         n_touch += not (d2 >= gap_max * gap_max)
+    while g_next <= n_own:
+        touch_start[g_next] = n_touch
+        g_next += 1
+    # Both sides of a pair in one pass. For the symmetric measure and equal radii (so equal
+    # reach) the point pairs with dx > 0 and alpha > 0 are the same from both sides, with the
+    # same dx and alpha to the bit (point_overlap, overlap_bound and the weight are symmetric in
+    # the two points; the ranges' bounds leave out only point pairs with dx <= 0). So A's pass
+    # over a pair whose B is owned and comes later stages B's point pairs, in the order B's own
+    # pass takes them (B's points in window order, each one's partners in A's arc order: the
+    # two passes' ranges differ at most by a point at either end, which holds no contributing
+    # point), with B's normal and velocities; B's entry replays them into the same per-point
+    # code (recall, law, store, sums). Where A's pass met a point within round-off of the reach
+    # (partners_on_arc decides) or searched all of B, B's entry computes its side itself.
+    share = measure == MEASURE_SYMMETRIC
+    stage_of = np.full(max(n_touch, 1), -1, np.int64)  # touching entry -> its staged record
+    rec_pt0 = np.empty(max(n_touch, 1), np.int64)  # a record's first point and its count
+    rec_npt = np.empty(max(n_touch, 1), np.int64)
+    cap_pt = 4 * n_touch + n_p
+    cap_pp = 8 * n_touch + n_p * n_p
+    pt_j = np.empty(cap_pt, np.int64)  # B's point, its partners' start and count, alpha and slip sums
+    pt_q = np.empty(cap_pt, np.int64)
+    pt_m = np.empty(cap_pt, np.int64)
+    pt_al = np.empty(cap_pt)
+    pt_vt = np.empty(cap_pt)
+    pt_r = np.empty((cap_pt, 4))  # r_B^j and n_B^j
+    pp_dx = np.empty(cap_pp)  # B's point pairs: dx, alpha, v_n, v_t
+    pp_al = np.empty(cap_pp)
+    pp_vn = np.empty(cap_pp)
+    pp_vt = np.empty(cap_pp)
+    n_rec, n_pt, n_pp = 0, 0, 0
+    # the current pair's point pairs with dx > 0 and alpha > 0, in A's order
+    cap_tp = n_p * n_p
+    tp_kj = np.empty(cap_tp, np.int64)
+    tp_j = np.empty(cap_tp, np.int64)
+    tp_dx = np.empty(cap_tp)
+    tp_al = np.empty(cap_tp)
+    tp_v = np.empty((cap_tp, 2))  # v_A^i
+    tp_ord = np.empty(cap_tp, np.int64)
     for c in range(n_touch):
         s = touching[c]
         # rows as unsigned: numba indexes them without the wrap code of a negative index
@@ -455,26 +500,63 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
             reach += overlap
         if d >= r_a + r_b + reach:
             continue
-        found, k_lo, k_hi, w_lo, w_hi, tol, s_a2, s_b2 = search_ranges(xa, ya, xb, yb, r_a, r_b, angle[a], angle[b],
-                                                                       d, reach, measure, n_p)
-        if not found:
-            continue
+        rep = stage_of[c]
+        # B's later entry for this pair (rev >= 0) when A's pass can stage B's side
+        rev = -1
+        if share and rep < 0 and r_a == r_b and b < n_own and b > a:
+            for cc in range(touch_start[b], touch_start[b + 1]):
+                if nbr_index[touching[cc]] == a:
+                    rev = cc
+                    break
         inv_ra, inv_rb = 1.0 / r_a, 1.0 / r_b
-        # the points read: A's arc, B's window (the per-point arcs lie in it), and the
-        # neighbours either side for the chord normals; all of B without a window, or when a
-        # point needs B's arc facing it (partners_on_arc)
-        if not turned[a]:
-            turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
-            turned[a] = 1
-        if not turned[b]:
-            turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
-            turned[b] = 1
-        place_arc_at(xa, ya, turn[a, 0], turn[a, 1], table_c, table_s, arc_a, 0, k_lo - 1, k_hi + 1)
-        whole_b = w_hi < w_lo
-        if whole_b:
-            place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+        k_lo, k_hi, w_lo, w_hi = 0, -1, 0, -1
+        tol, s_a2, s_b2 = 0.0, np.inf, np.inf
+        whole_b = False
+        n_tp = 0
+        if rep >= 0:
+            n_iter = rec_npt[rep]
+            if n_iter == 0:  # no point pair of the two overlaps
+                continue
+            pt0 = rec_pt0[rep]
         else:
-            place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, w_lo - 1, w_hi + 1)
+            found, k_lo, k_hi, w_lo, w_hi, tol, s_a2, s_b2 = search_ranges(xa, ya, xb, yb, r_a, r_b, angle[a],
+                                                                           angle[b], d, reach, measure, n_p)
+            if not found:
+                if rev >= 0:
+                    stage_of[rev], rec_npt[n_rec] = n_rec, 0
+                    n_rec += 1
+                continue
+            # the points read: A's arc, B's window (the per-point arcs lie in it), and the
+            # neighbours either side for the chord normals; all of B without a window, or when a
+            # point needs B's arc facing it (partners_on_arc)
+            if not turned[a]:
+                turn[a, 0], turn[a, 1] = r_a * math.cos(angle[a]), r_a * math.sin(angle[a])
+                turned[a] = 1
+            if not turned[b]:
+                turn[b, 0], turn[b, 1] = r_b * math.cos(angle[b]), r_b * math.sin(angle[b])
+                turned[b] = 1
+            place_arc_at(xa, ya, turn[a, 0], turn[a, 1], table_c, table_s, arc_a, 0, k_lo - 1, k_hi + 1)
+            whole_b = w_hi < w_lo
+            if whole_b:
+                rev = -1  # (B's per-point arcs decide: B's own pass)
+                place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+            else:
+                place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, w_lo - 1, w_hi + 1)
+            # B's window from an index in [0, Np) and A's points i = k mod Np by increments: the
+            # same points, without an integer division per point
+            w_hi += w_lo % n_p - w_lo
+            w_lo = w_lo % n_p
+            if w_hi >= w_lo and s_b2 < np.inf:
+                w_lo, w_hi = trim_window(arc_b, 0, w_lo, w_hi, xa, ya, s_b2)
+                if w_hi < w_lo:
+                    if rev >= 0:
+                        stage_of[rev], rec_npt[n_rec] = n_rec, 0
+                        n_rec += 1
+                    continue
+            if s_b2 == np.inf:
+                rev = -1  # the reach's own ranges (whole circles possible): B's own pass
+            n_iter = k_hi - k_lo + 1
+            pt0 = 0
         c_n = 0.0  # C_n, at the pair's first point in contact (many pairs searched have none)
         first = new.count[a]  # this pair's springs are stored from here
         old_first, old_last = 0, -2  # partner_slots, at the pair's first point in contact
@@ -488,63 +570,78 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
         sum_r = 0.0
         sum_s = 0.0
         n_contact = 0
-        # B's window from an index in [0, Np) and A's points i = k mod Np by increments: the
-        # same points, without an integer division per point
-        w_hi += w_lo % n_p - w_lo
-        w_lo = w_lo % n_p
-        if w_hi >= w_lo and s_b2 < np.inf:
-            w_lo, w_hi = trim_window(arc_b, 0, w_lo, w_hi, xa, ya, s_b2)
-            if w_hi < w_lo:
-                continue
         i = k_lo % n_p - 1
-        for k in range(k_lo, k_hi + 1):
-            i = i + 1 if i + 1 < n_p else 0
-            rix, riy = arc_a[0, i, 0], arc_a[0, i, 1]
-            if (rix - xb) ** 2 + (riy - yb) ** 2 >= s_a2:  # beyond s_a: no partner can overlap
-                continue
-            n_j = partners_in_window(arc_b, rix, riy, 0, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb, yb,
-                                     inv_rb, tol)
-            if n_j < 0:
-                if not whole_b:  # the arc facing the point can reach past the window
-                    place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
-                    whole_b = True
-                n_j = partners_on_arc(arc_b, rix, riy, 0, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
-                                      inv_ra, inv_rb, tol)
-            if n_j == 0:
-                continue
-            nix, niy = chord_normal(arc_a, 0, i, xa, ya)
-            tix, tiy = -niy, nix
-            vix, viy = point_velocity(vel, spin, a, rix - xa, riy - ya)
-            m = 0
-            al_sum = 0.0
-            vt_sum = 0.0
-            for p in range(n_j):
-                j = buf_j[p]
-                rjx, rjy = arc_b[0, j, 0], arc_b[0, j, 1]
-                if normal_pair[j] != c:  # B's point j is the partner of several points of A
-                    normal_b[j, 0], normal_b[j, 1] = chord_normal(arc_b, 0, j, xb, yb)
-                    normal_pair[j] = c
-                njx, njy = normal_b[j, 0], normal_b[j, 1]
-                dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
-                if dx <= 0.0:
+        for k in range(n_iter):
+            if rep >= 0:  # B's side of a pair staged by A's pass
+                p_t = pt0 + k
+                i = pt_j[p_t]
+                q0 = pt_q[p_t]
+                m = pt_m[p_t]
+                al_sum = pt_al[p_t]
+                vt_sum = pt_vt[p_t]
+                rix, riy, nix, niy = pt_r[p_t, 0], pt_r[p_t, 1], pt_r[p_t, 2], pt_r[p_t, 3]
+                tix, tiy = -niy, nix
+                for p in range(m):  # (copied: one set of arrays for the code below)
+                    buf_dx[p] = pp_dx[q0 + p]
+                    buf_al[p] = pp_al[q0 + p]
+                    buf_vn[p] = pp_vn[q0 + p]
+                    buf_vt[p] = pp_vt[q0 + p]
+            else:
+                i = i + 1 if i + 1 < n_p else 0
+                rix, riy = arc_a[0, i, 0], arc_a[0, i, 1]
+                if (rix - xb) ** 2 + (riy - yb) ** 2 >= s_a2:  # beyond s_a: no partner can overlap
                     continue
-                # dx/ds_A instead of dx: the scale cancels in every weighted mean and
-                # keeps alpha clear of underflow at large exponents
-                al = weight_power(abs(nix * njx + niy * njy) * dx / ds_a, q)
-                if al <= 0.0:
+                n_j = partners_in_window(arc_b, rix, riy, 0, w_lo, w_hi, reach, buf_j, measure, xa, ya, inv_ra, xb,
+                                         yb, inv_rb, tol)
+                if n_j < 0:
+                    rev = -1
+                    if not whole_b:  # the arc facing the point can reach past the window
+                        place_arc_at(xb, yb, turn[b, 0], turn[b, 1], table_c, table_s, arc_b, 0, 0, n_p - 1)
+                        whole_b = True
+                    n_j = partners_on_arc(arc_b, rix, riy, 0, xb, yb, r_b, angle[b], reach, buf_j, measure, xa, ya,
+                                          inv_ra, inv_rb, tol)
+                if n_j == 0:
                     continue
-                vjx, vjy = point_velocity(vel, spin, b, rjx - xb, rjy - yb)
-                rvx = vix - vjx
-                rvy = viy - vjy
-                buf_dx[m] = dx
-                buf_al[m] = al
-                buf_vn[m] = rvx * nix + rvy * niy
-                buf_vt[m] = rvx * tix + rvy * tiy
-                al_sum += al
-                vt_sum += al * buf_vt[m]
-                m += 1
-            if m == 0:
-                continue
+                nix, niy = chord_normal(arc_a, 0, i, xa, ya)
+                tix, tiy = -niy, nix
+                vix, viy = point_velocity(vel, spin, a, rix - xa, riy - ya)
+                m = 0
+                al_sum = 0.0
+                vt_sum = 0.0
+                for p in range(n_j):
+                    j = buf_j[p]
+                    rjx, rjy = arc_b[0, j, 0], arc_b[0, j, 1]
+                    if normal_pair[j] != c:  # B's point j is the partner of several points of A
+                        normal_b[j, 0], normal_b[j, 1] = chord_normal(arc_b, 0, j, xb, yb)
+                        normal_pair[j] = c
+                    njx, njy = normal_b[j, 0], normal_b[j, 1]
+                    dx = point_overlap(measure, rix, riy, nix, niy, rjx, rjy, njx, njy)
+                    if dx <= 0.0:
+                        continue
+                    # dx/ds_A instead of dx: the scale cancels in every weighted mean and
+                    # keeps alpha clear of underflow at large exponents
+                    al = weight_power(abs(nix * njx + niy * njy) * dx / ds_a, q)
+                    if al <= 0.0:
+                        continue
+                    vjx, vjy = point_velocity(vel, spin, b, rjx - xb, rjy - yb)
+                    rvx = vix - vjx
+                    rvy = viy - vjy
+                    buf_dx[m] = dx
+                    buf_al[m] = al
+                    buf_vn[m] = rvx * nix + rvy * niy
+                    buf_vt[m] = rvx * tix + rvy * tiy
+                    al_sum += al
+                    vt_sum += al * buf_vt[m]
+                    m += 1
+                    if rev >= 0:
+                        tp_kj[n_tp] = j - w_lo if j >= w_lo else j - w_lo + n_p  # B's order: its window's
+                        tp_j[n_tp] = j
+                        tp_dx[n_tp] = dx
+                        tp_al[n_tp] = al
+                        tp_v[n_tp, 0], tp_v[n_tp, 1] = vix, viy
+                        n_tp += 1
+                if m == 0:
+                    continue
             # one tangential spring per (A, i, B), driven by the weighted slip of point i
             vt_i = vt_sum / al_sum
             if old_last == -2:
@@ -596,6 +693,49 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
                 point_force[a, i, 0] += fx_i
                 point_force[a, i, 1] += fy_i
                 point_alpha[a, i] += al_sum
+        if rev >= 0 and n_pt + n_tp <= cap_pt and n_pp + n_tp <= cap_pp:
+            # B's side, staged: its point pairs by B's point in window order, each one's partners
+            # in A's order (a stable insertion sort: a point has few partners)
+            for t in range(n_tp):
+                u = t
+                while u > 0 and tp_kj[tp_ord[u - 1]] > tp_kj[t]:
+                    tp_ord[u] = tp_ord[u - 1]
+                    u -= 1
+                tp_ord[u] = t
+            rec_pt0[n_rec] = n_pt
+            t = 0
+            while t < n_tp:
+                j = tp_j[tp_ord[t]]
+                rjx, rjy = arc_b[0, j, 0], arc_b[0, j, 1]
+                njx, njy = normal_b[j, 0], normal_b[j, 1]
+                tjx, tjy = -njy, njx
+                vjx, vjy = point_velocity(vel, spin, b, rjx - xb, rjy - yb)
+                pt_j[n_pt] = j
+                pt_q[n_pt] = n_pp
+                pt_r[n_pt, 0], pt_r[n_pt, 1], pt_r[n_pt, 2], pt_r[n_pt, 3] = rjx, rjy, njx, njy
+                al_sum = 0.0
+                vt_sum = 0.0
+                m = 0
+                while t < n_tp and tp_j[tp_ord[t]] == j:
+                    u = tp_ord[t]
+                    rvx = vjx - tp_v[u, 0]  # B's relative velocity, on B's normal
+                    rvy = vjy - tp_v[u, 1]
+                    pp_dx[n_pp] = tp_dx[u]
+                    pp_al[n_pp] = tp_al[u]
+                    pp_vn[n_pp] = rvx * njx + rvy * njy
+                    pp_vt[n_pp] = rvx * tjx + rvy * tjy
+                    al_sum += tp_al[u]
+                    vt_sum += tp_al[u] * pp_vt[n_pp]
+                    n_pp += 1
+                    m += 1
+                    t += 1
+                pt_m[n_pt] = m
+                pt_al[n_pt] = al_sum
+                pt_vt[n_pt] = vt_sum
+                n_pt += 1
+            rec_npt[n_rec] = n_pt - rec_pt0[n_rec]
+            stage_of[rev] = n_rec
+            n_rec += 1
         if n_contact == 0:
             continue
         share_out(new, a, first, sum_al)
