@@ -383,6 +383,53 @@ def test_moving_pairs_with_friction_and_old_springs_match_the_brute_force(n_p):
     assert slid >= 3 and stuck >= 3
 
 
+def run_rows(pos, radius, angle, vel, spin, mass, gid, n_own, owner, index, n_p, law, old, dt):
+    """One call of dcdem_forces on the rows given (the first n_own owned, the rest halo rows),
+    with the contact log; returns (Sums, the new History)."""
+    tc, ts = point_table(n_p)
+    n = len(pos)
+    rows = Rows(n_own=n_own, pos=np.array(pos, float), vel=np.array(vel, float), angle=np.array(angle, float),
+                spin=np.array(spin, float), radius=np.array(radius, float), mass=np.array(mass, float),
+                gid=np.array(gid, np.int64), vel_jump=np.zeros(n))
+    surface = Surface(points=np.zeros((n, n_p, 2)), table_c=tc, table_s=ts, placed=np.zeros(n, np.uint8),
+                      weight_exponent=4.0, measure=SYMMETRIC, candidate=DS)
+    lists = Lists(owner=np.array(owner, np.int64), index=np.array(index, np.int64),
+                  touching=np.zeros(len(index), np.int64), slot=np.zeros(0, np.int32), kept=np.zeros(0, np.int32),
+                  damping=np.zeros(0))
+    new = history.empty(n_own, old[1].shape[1])
+    sums = Sums(force=np.zeros((n_own, 2)), torque=np.zeros(n_own), contact_points=np.zeros(n_own, np.int64),
+                point_force=np.zeros((n_own, n_p, 2)), point_alpha=np.zeros((n_own, n_p)),
+                wall_force=np.zeros((0, 2)), wall_sum=np.zeros((0, 70), np.int64), stats=np.zeros(STATS_SIZE),
+                energy=accumulator(), contact_log=np.zeros((64, LOG_WIDTH)), contact_count=np.zeros(1, np.int64))
+    dcdem_forces(tuple(rows), tuple(surface), tuple(lists), law_array(law), old, new, float(dt), tuple(sums))
+    return sums, History(*new)
+
+
+def test_both_sides_in_one_pass_have_the_separate_passes_bits():
+    """Equal grains, symmetric measure: B's side of a pair, staged by A's pass and replayed at
+    B's entry, has the bits of B's own pass (B's entry naming a halo copy of A, for which A's
+    pass stages nothing): forces, moments, ledger, springs, point forces and contact log, with
+    motion, damping, friction (sticking and sliding) and old springs on both grains."""
+    rng = np.random.default_rng(13)
+    law = law_of(e_n=0.6, mu=0.3, k_t=0.7 * K_N, ct_ratio=0.8)
+    n_p, dt = 90, 2e-5
+    for case in range(8):
+        pos, radius, angle = random_pair(rng, n_p, equal=True, overlap_ds=(0.1, 0.6))
+        vel, spin, mass = rng.normal(0, 0.5, (2, 2)), rng.normal(0, 5, 2), np.full(2, rng.uniform(1, 3))
+        cap = law.mu * K_N * (radius.sum() - np.linalg.norm(pos[1] - pos[0])) / law.k_t
+        old = history.empty(2, 32)
+        for g in (0, 1):
+            for i in rng.choice(n_p, 40, replace=False):
+                history.store(History(*old), g, 1 - g, int(i), rng.uniform(-1.5, 1.5) * cap, 1.0)
+        one = run_rows(pos, radius, angle, vel, spin, mass, [0, 1], 2, [0, 1], [1, 0], n_p, law, old, dt)
+        r3 = [0, 1, 0]  # row 2: a halo copy of A (gid 0), which B's entry names
+        two = run_rows(pos[r3], radius[r3], angle[r3], vel[r3], spin[r3], mass[r3], [0, 1, 0], 2, [0, 1], [1, 2],
+                       n_p, law, old, dt)
+        assert one[0].contact_count[0] > 0 and one[0].contact_points[1] > 0
+        for x, y in zip(list(one[0]) + list(one[1]), list(two[0]) + list(two[1])):
+            assert np.array_equal(x, y)
+
+
 # ---------------------------------------------------------------- 3. partner search
 
 def test_partner_window_against_brute_force():
