@@ -1093,13 +1093,19 @@ def pair_floor_ns(ghz: float | None = None) -> float:
 
 def _fit_costs(rows: list[dict]) -> tuple[float, float] | None:
     """Least squares of the contact kernels' time per step = c_pair x contacting sides +
-    c_point x point pairs evaluated over the DCDEM rows of one N: (c_pair, c_point) [s]."""
+    c_point x point pairs evaluated over the DCDEM rows of one N, with neither cost negative
+    (a term the unconstrained fit makes negative is dropped and the other fitted alone):
+    (c_pair, c_point) [s]."""
     rows = [r for r in rows if r.get("point_pairs_evaluated")]
     if len(rows) < 2:
         return None
     a = np.array([[r["contact_sides"], r["point_pairs_evaluated"]] for r in rows])
     b = np.array([r["timers"].get("contacts", 0.0) for r in rows])
     sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    if sol.min() < 0.0:
+        k = int(np.argmax(sol))
+        sol = np.zeros(2)
+        sol[k] = max(float(a[:, k] @ b) / float(a[:, k] @ a[:, k]), 0.0)
     return float(sol[0]), float(sol[1])
 
 
@@ -1343,7 +1349,9 @@ def dcdem_costs(run: dict, f: _Find) -> list[str]:
            "the ones with an overlap: their force law "
            f"runs). Floor of a point pair: ~{PAIR_FLOPS} flops and ~{PAIR_BYTES} bytes (from L1), at "
            f"{FLOPS_PER_CYCLE} flops a cycle of this {ghz:.2f} GHz core: {floor:.0f} ns. `fit`: the contact "
-           "kernels' time per step fitted over the rows of one N as c_pair x pairs + c_point x point pairs.", "",
+           "kernels' time per step fitted over the dense rows of one N as c_pair x pairs + c_point x point pairs "
+           "(not the dilute rows: their kernel time is mostly the pre-filter over listed pairs that do not touch, "
+           "which neither term counts).", "",
            "| regime | N | Np | contacts kernel | contacting pairs | points in contact | point pairs found "
            "| point pairs evaluated | per pair | per point pair | floor share | recall slot reads |",
            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -1356,7 +1364,7 @@ def dcdem_costs(run: dict, f: _Find) -> list[str]:
                    f"{r['points_in_contact']:.0f} | {r['point_pairs_found']:.0f} | {pp:.0f} | {t / max(r['contact_sides'], 1) * 1e9:.0f} ns | "
                    f"{t / max(pp, 1) * 1e9:.0f} ns | {pp * floor * 1e-9 / t if t else 0:.0%} | {r['recall_reads']:.0f} |")
     fits = []
-    for regime in ("dilute", "dense"):
+    for regime in ("dense",):
         for n in f.sizes(regime):
             fit = _fit_costs([r for r in rows if r["regime"] == regime and r["n"] == n and r["ranks"] == 1])
             if fit:
