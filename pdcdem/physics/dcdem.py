@@ -29,6 +29,7 @@ from .bundles import (ST_CONTACTS, ST_LOST_CENTRE, ST_MAX_POINTS, ST_OVERFLOW, S
                       Sums, Surface, Walls, begin_step, log_contact, log_normalise, note_overlap, note_seam_work,
                       point_velocity)
 from .history import share_out, store
+from .prefetch import prefetch_read, prefetch_write
 from .ledger import EN_SPRINGS_DROPPED, exact_add, note_energy
 from .surface import arc_range, chord_normal, half_arc, place_arc_at
 from .walls import dcdem_wall_forces
@@ -486,6 +487,18 @@ def dcdem_pair_forces(n_own, pos, vel, angle, spin, radius, mass, gid, vel_jump,
         # rows as unsigned: numba indexes them without the wrap code of a negative index
         a, b = np.uint32(nbr_owner[s]), np.uint32(nbr_index[s])
         if a > done:
+            # the springs of the grain after next, on their way from memory while these pairs run
+            # (each array's row of a grain's slots is slots x 4 or 8 bytes: the hardware
+            # prefetchers do not follow that stride across the pair loop's other reads)
+            if a + 2 < n_own:
+                g2 = np.int64(a) + 2
+                prefetch_read(old_partner, g2, 0)
+                prefetch_read(old_point, g2, 0)
+                prefetch_read(old_xi, g2, 0)
+                prefetch_write(n_partner, g2, 0)
+                prefetch_write(n_point, g2, 0)
+                prefetch_write(n_xi, g2, 0)
+                prefetch_write(n_weight, g2, 0)
             done = dropped_until(a, done, old_count, old_partner, old_point, old_xi, old_weight, new.count, new.partner,
                                  new.point, kept, law, energy)
         xa, ya = pos[a, 0], pos[a, 1]
