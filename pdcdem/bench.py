@@ -1308,7 +1308,15 @@ def render(run: dict) -> str:
                 "| method | cold numba cache | warm numba cache (median of 3) |", "| --- | --- | --- |"]
         for m in run["cold"]:
             out.append(f"| {m.upper()} | {run['cold'][m]:.1f} s | {run['warm'][m]:.2f} s |")
-    out += ["", "## Targets", ""] + targets(run)
+    spread = {k: max((max(r["segments"]) / min(r["segments"]) for r in run["results"]
+                      if r["ranks"] == k and len(r.get("segments") or ()) > 1), default=1.0) for k in (1, 2)}
+    out += ["", "## Targets", "",
+            "Each target is judged on the median segment of the median round. A 2-rank efficiency also gives, "
+            "in brackets, the ratio of the fastest segments of the two cases: a run is only ever slowed by what "
+            "else the machine runs, and a 2-rank case, on more cores, is hit most (in this run the "
+            f"slowest segment of a case took up to {spread[2]:.2f}x its fastest on 2 ranks, {spread[1]:.2f}x "
+            "on 1). The bracket is what the code does when neither case is hit; the median, what a user "
+            "typically gets.", ""] + targets(run)
     out += ["", "## Where the gap is", ""] + limits(run, f)
     if lammps:
         out += ["", "## The LAMMPS side", "",
@@ -1446,7 +1454,10 @@ def targets(run: dict) -> list[str]:
             if one and two:
                 eff = _rate(two) / _rate(one) / 2
                 name = "DEM" if method == "dem" else f"DCDEM Np={q}"
-                rows.append(f"| 2-rank efficiency >= 85% at {regime} N = {n}, {name} | {eff:.0%} "
+                fastest = ""
+                if one.get("segments") and two.get("segments"):  # (what interference cannot slow)
+                    fastest = f" (fastest segments: {min(one['segments']) / min(two['segments']) / 2:.0%})"
+                rows.append(f"| 2-rank efficiency >= 85% at {regime} N = {n}, {name} | {eff:.0%}{fastest} "
                             f"| {'yes' if eff >= 0.85 else 'no'} |")
     for regime in ("dense",):
         for n in f.sizes(regime):

@@ -140,6 +140,9 @@ def test_the_summary_and_targets_are_computed_from_the_rows(monkeypatch):
     assert any("dense N = 57120 | pdcdem/LAMMPS = 1.04" in r and r.endswith("| yes |") for r in rows)
     assert any("dense N = 57120 (1 rank) | 5.0x | no |" in r for r in rows)
     assert any("2-rank efficiency >= 85% at dense N = 57120, DEM | 92% | yes |" in r for r in rows)
+    for r in results:  # with the segments: the fastest ones' efficiency in brackets (each row's own fastest)
+        r["segments"] = [r["median"], 0.5 * r["median"] if r["ranks"] == 2 else r["median"]]
+    assert any("at dense N = 57120, DEM | 92% (fastest segments: 185%) | yes |" in r for r in bench.targets(run))
     assert any("dilute N = 357 (the paper's cell) | pdcdem/LAMMPS = 0.33 (30.0 vs 10.0 us a step) | no |" in r for r in rows)
     assert any("DCDEM Np = 90 step <= 2x DEM step, dilute N = 357 (1 rank) | 2.00x | yes |" in r for r in rows)
     assert any("2-grain impact >= 3x faster than at d3eb7f2 (DEM, CPU per step) | 5.0x | yes |" in r for r in rows)
