@@ -1315,8 +1315,8 @@ def render(run: dict) -> str:
             "in brackets, the ratio of the fastest segments of the two cases: a run is only ever slowed by what "
             "else the machine runs, and a 2-rank case, on more cores, is hit most (in this run the "
             f"slowest segment of a case took up to {spread[2]:.2f}x its fastest on 2 ranks, {spread[1]:.2f}x "
-            "on 1). The bracket is what the code does when neither case is hit; the median, what a user "
-            "typically gets.", ""] + targets(run)
+            "on 1). The bracket leaves out slowdowns that hit single segments; a case slowed throughout "
+            "reads low in both.", ""] + targets(run)
     out += ["", "## Where the gap is", ""] + limits(run, f)
     if lammps:
         out += ["", "## The LAMMPS side", "",
